@@ -1,0 +1,29 @@
+# Two entry points for a fresh machine with only Python 3.11+ and make:
+#   make mission   create .venv, install, run the emulated Girona500 job
+#   make test      create .venv, install, run the test suite
+PYTHON ?= python3
+VENV   ?= .venv
+BIN    := $(VENV)/bin
+STAMP  := $(VENV)/.installed
+
+.PHONY: mission test venv bench clean
+
+$(STAMP): pyproject.toml
+	$(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install --quiet --upgrade pip
+	$(BIN)/python -m pip install --quiet -e '.[test]'
+	touch $(STAMP)
+
+venv: $(STAMP)
+
+mission: $(STAMP)
+	$(BIN)/auv sim --duration 60 --setpoints -0.5,-0.5,0.2,0.2,0 --lockstep --json --out runs/sim.mcap
+
+test: $(STAMP)
+	$(BIN)/python -m pytest -q
+
+bench: $(STAMP)
+	$(BIN)/python bench/sim_speed.py
+
+clean:
+	rm -rf $(VENV) runs .pytest_cache .hypothesis

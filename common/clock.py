@@ -1,0 +1,172 @@
+"""Clocks: one interface, two implementations.
+
+* :class:`RealClock` - monotonic wall time (``time.perf_counter``). Sleeps re-check the clock
+  after waking, because loop timers (uvloop's especially) may fire up to ~1 ms early.
+* :class:`LockstepClock` - virtual time for an event loop made by :func:`new_lockstep_loop`.
+  That loop's selector never waits: when nothing is runnable and no file descriptor is ready,
+  virtual time jumps to the next timer. Work then runs as fast as it can, and the sequence of
+  events depends only on the program and its seed, so runs are reproducible bit for bit. Bytes
+  must move through in-loop transports (see ``drivers/transport``), since traffic in flight
+  inside the kernel is invisible to the loop.
+
+Periodic work uses :meth:`Clock.ticker`, which schedules on absolute deadlines ``t0 + k*period``
+so that periods do not drift, and counts overruns instead of bunching late ticks.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import selectors
+import time
+from abc import ABC, abstractmethod
+from dataclasses import dataclass
+from typing import Any, AsyncIterator, Awaitable, Callable, Coroutine, TypeVar
+
+R = TypeVar("R")
+
+
+class Clock(ABC):
+    @abstractmethod
+    def now(self) -> float:
+        """Seconds on this clock's time base (monotonic; virtual in lockstep)."""
+
+    @abstractmethod
+    async def sleep_until(self, t: float) -> None: ...
+
+    async def sleep(self, dt: float) -> None:
+        await self.sleep_until(self.now() + dt)
+
+    @property
+    @abstractmethod
+    def lockstep(self) -> bool: ...
+
+    def ticker(self, period: float, start: float | None = None) -> "Ticker":
+        return Ticker(self, period, start)
+
+
+@dataclass
+class TickStats:
+    ticks: int = 0
+    overruns: int = 0      # deadlines skipped because the work ran past them
+    max_late: float = 0.0  # worst lateness of a tick, s
+
+
+class Ticker:
+    """``async for k, deadline in clock.ticker(0.01): ...`` on absolute deadlines."""
+
+    def __init__(self, clock: Clock, period: float, start: float | None = None):
+        if period <= 0:
+            raise ValueError("period must be > 0")
+        self.clock, self.period = clock, period
+        self.t0 = clock.now() if start is None else start
+        self.k = 0
+        self.stats = TickStats()
+
+    def __aiter__(self) -> "Ticker":
+        return self
+
+    async def __anext__(self) -> tuple[int, float]:
+        self.k += 1
+        deadline = self.t0 + self.k * self.period
+        now = self.clock.now()
+        if now > deadline + self.period:
+            missed = int((now - deadline) // self.period)
+            self.k += missed
+            self.stats.overruns += missed
+            deadline = self.t0 + self.k * self.period
+        await self.clock.sleep_until(deadline)
+        late = self.clock.now() - deadline
+        if late > self.stats.max_late:
+            self.stats.max_late = late
+        self.stats.ticks += 1
+        return self.k, deadline
+
+
+class RealClock(Clock):
+    lockstep = False  # type: ignore[assignment]
+
+    def now(self) -> float:
+        return time.perf_counter()
+
+    async def sleep_until(self, t: float) -> None:
+        while True:
+            rem = t - time.perf_counter()
+            if rem <= 0:
+                return
+            # epoll timeouts are whole milliseconds; sleep short of the deadline, then yield
+            # until it passes, so ticks are neither early nor a millisecond late.
+            if rem > 0.0015:
+                await asyncio.sleep(rem - 0.001)
+            else:
+                await asyncio.sleep(0)
+
+
+class _LockstepSelector(selectors.DefaultSelector):  # type: ignore[misc,valid-type]
+    def __init__(self) -> None:
+        super().__init__()
+        self.vtime = 0.0
+
+    def select(self, timeout: float | None = None):  # type: ignore[override]
+        if timeout is None:
+            # Nothing scheduled: only another thread (call_soon_threadsafe) can wake us.
+            return super().select(None)
+        events = super().select(0)
+        if not events and timeout > 0:
+            self.vtime += timeout
+        return events
+
+
+class LockstepEventLoop(asyncio.SelectorEventLoop):
+    """Event loop whose ``time()`` is virtual and advances only at quiescence."""
+
+    def __init__(self, start: float = 0.0) -> None:
+        self._lsel = _LockstepSelector()
+        self._lsel.vtime = start
+        super().__init__(self._lsel)
+        self._clock_resolution = 1e-9
+
+    def time(self) -> float:  # noqa: D401 - asyncio API
+        return self._lsel.vtime
+
+
+class LockstepClock(Clock):
+    lockstep = True  # type: ignore[assignment]
+
+    def __init__(self, loop: LockstepEventLoop):
+        self.loop = loop
+
+    def now(self) -> float:
+        return self.loop.time()
+
+    async def sleep_until(self, t: float) -> None:
+        dt = t - self.loop.time()
+        if dt > 0:
+            await asyncio.sleep(dt)
+        else:
+            await asyncio.sleep(0)
+
+
+def new_lockstep_loop(start: float = 0.0) -> tuple[LockstepEventLoop, LockstepClock]:
+    loop = LockstepEventLoop(start)
+    return loop, LockstepClock(loop)
+
+
+def run(main: Callable[[Clock], Coroutine[Any, Any, R]], lockstep: bool, start: float = 0.0) -> R:
+    """Run ``main(clock)`` to completion on a fresh loop of the requested kind."""
+    if lockstep:
+        loop, clock = new_lockstep_loop(start)
+        try:
+            asyncio.set_event_loop(loop)
+            return loop.run_until_complete(main(clock))
+        finally:
+            try:
+                loop.run_until_complete(loop.shutdown_asyncgens())
+            finally:
+                asyncio.set_event_loop(None)
+                loop.close()
+    rc = RealClock()
+    return asyncio.run(main(rc))
+
+
+__all__ = ["Clock", "RealClock", "LockstepClock", "LockstepEventLoop", "new_lockstep_loop",
+           "Ticker", "TickStats", "run", "Awaitable", "AsyncIterator"]

@@ -1,0 +1,159 @@
+"""The 6-DoF simulator that every device emulator samples.
+
+Integration is lazy and on a fixed grid: the state advances in whole RK4 steps of h = 1/rate,
+and only when someone asks (``advance_to(t)``) - a sensor emulator sampling the truth, a new
+thruster command arriving. Inputs are piecewise constant between those calls, so the result
+depends only on the times of the events, never on how often anyone polled; in lockstep those
+times are virtual and the run is reproducible bit for bit for one seed.
+
+The water current is the configured NED mean plus an optional first-order Gauss-Markov
+perturbation per axis (exact discretisation), drawn from the injected random generator.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.signal import lfilter
+
+from vehicle import fastdyn
+from vehicle.model import VehicleModel
+from vehicle.params import Environment
+
+TRUTH_SCHEMA = {
+    "title": "sim.Truth",
+    "description": "Simulator ground truth. eta in NED (m, rad), nu in body axes (m/s, rad/s).",
+    "type": "object",
+    "properties": {
+        "t_sample": {"type": "number", "description": "simulation time, s"},
+        "seq": {"type": "integer"},
+        "source": {"type": "string"},
+        "eta": {"type": "object", "properties": {k: {"type": "number"} for k in
+                                                 ("north", "east", "down", "roll", "pitch", "yaw")}},
+        "nu": {"type": "object", "properties": {k: {"type": "number"} for k in ("u", "v", "w", "p", "q", "r")}},
+        "thrust_n": {"type": "array", "items": {"type": "number"}},
+        "setpoints": {"type": "array", "items": {"type": "number"}},
+        "current_ned_mps": {"type": "array", "items": {"type": "number"}},
+    },
+    "required": ["t_sample", "eta", "nu", "thrust_n"],
+}
+
+ETA_KEYS = ("north", "east", "down", "roll", "pitch", "yaw")
+NU_KEYS = ("u", "v", "w", "p", "q", "r")
+
+
+@dataclass(frozen=True)
+class Truth:
+    t: float
+    eta: tuple[float, ...]
+    nu: tuple[float, ...]
+    thrust: tuple[float, ...]
+    current_ned: tuple[float, float, float]
+
+
+class Simulator:
+    def __init__(self, model: VehicleModel, env: Environment, rng: np.random.Generator,
+                 rate: float | None = None):
+        self.model = model
+        self.env = env
+        self.rng = rng
+        self.rate = float(rate if rate is not None else env.simulation.rate)
+        self.h = 1.0 / self.rate
+        self.k = 0
+        self.x = model.initial_state(env.start.as_tuple())
+        self.n_thr = model.n_thrusters
+        self._P = fastdyn.pack(model)
+        self.f_cmd = np.zeros(self.n_thr)
+        self.setpoints = np.zeros(self.n_thr)
+        self.tau_ext = np.zeros(6)
+        c = env.current
+        self.vc_mean = np.array([c.north, c.east, c.down], dtype=float)
+        self.vc = self.vc_mean.copy()
+        self._gm_a = math.exp(-self.h / c.time_constant)
+        self._gm_b = c.sigma * math.sqrt(1.0 - self._gm_a**2)
+        self._gm_state = np.zeros(3)  # perturbation around the mean
+        self._empty_vc = np.empty((0, 3))
+        self._empty_tr = np.empty((0, model.n_states))
+
+    # ---- inputs ------------------------------------------------------------------------------
+
+    def set_setpoints(self, s) -> None:
+        """Thruster setpoints in [-1, 1] (COLA2 order); mapped to commanded forces."""
+        s = np.clip(np.asarray(s, dtype=float), -1.0, 1.0)
+        if s.shape != (self.n_thr,):
+            raise ValueError(f"expected {self.n_thr} setpoints, got {s.shape}")
+        self.setpoints = s
+        self.f_cmd = np.asarray(self.model.thruster_map.setpoint_to_force(s), dtype=float)
+
+    def set_wrench(self, tau) -> None:
+        """An external body wrench (X, Y, Z, K, M, N), added to the thruster wrench."""
+        tau = np.asarray(tau, dtype=float)
+        if tau.shape != (6,):
+            raise ValueError("wrench must have 6 components")
+        self.tau_ext = tau
+
+    # ---- time --------------------------------------------------------------------------------
+
+    @property
+    def t(self) -> float:
+        return self.k * self.h
+
+    def steps_until(self, t: float) -> int:
+        return max(0, int(math.floor(t * self.rate + 1e-9)) - self.k)
+
+    def advance_to(self, t: float) -> None:
+        n = self.steps_until(t)
+        if n:
+            self.step(n)
+
+    def _current_steps(self, n: int) -> np.ndarray | None:
+        if self._gm_b == 0.0:
+            return None
+        w = self.rng.standard_normal((n, 3)) * self._gm_b
+        y, zf = lfilter([1.0], [1.0, -self._gm_a], w, axis=0, zi=(self._gm_a * self._gm_state)[None, :])
+        self._gm_state = y[-1].copy()
+        return y + self.vc_mean
+
+    def step(self, n: int = 1, record: bool = False) -> np.ndarray | None:
+        """Integrate n steps. With ``record`` returns the (n, n_states) states after each step."""
+        if n <= 0:
+            return np.empty((0, self.model.n_states)) if record else None
+        vcs = self._current_steps(n)
+        traj = np.empty((n, self.model.n_states)) if record else self._empty_tr
+        fastdyn.rk4_advance(self.x, n, self.h, self._P, self.n_thr, self.f_cmd, self.tau_ext, self.vc,
+                            self._empty_vc if vcs is None else vcs, traj)
+        if vcs is not None:
+            self.vc = vcs[-1].copy()
+        self.k += n
+        return traj if record else None
+
+    # ---- outputs -----------------------------------------------------------------------------
+
+    def truth(self) -> Truth:
+        x = self.x
+        return Truth(t=self.t, eta=tuple(x[0:6].tolist()), nu=tuple(x[6:12].tolist()),
+                     thrust=tuple(x[12:12 + self.n_thr].tolist()), current_ned=tuple(self.vc.tolist()))
+
+    def nu_dot(self) -> np.ndarray:
+        """Body accelerations at the current state (for IMU emulation)."""
+        d = fastdyn.derivative(self.x, self._P, self.n_thr, self.f_cmd, self.tau_ext, self.vc)
+        return d[6:12]
+
+
+def truth_message(t: float, x: np.ndarray, n_thr: int, seq: int, source: str,
+                  setpoints: np.ndarray | None = None, current: np.ndarray | None = None) -> dict:
+    msg = {
+        "t_sample": t,
+        "seq": seq,
+        "source": source,
+        "eta": dict(zip(ETA_KEYS, x[0:6].tolist())),
+        "nu": dict(zip(NU_KEYS, x[6:12].tolist())),
+        "thrust_n": x[12:12 + n_thr].tolist(),
+    }
+    if setpoints is not None:
+        msg["setpoints"] = setpoints.tolist()
+    if current is not None:
+        msg["current_ned_mps"] = current.tolist()
+    return msg

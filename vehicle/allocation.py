@@ -1,0 +1,57 @@
+"""Thrust allocation: f = T^+ tau, with saturation handled by DoF priority (COLA2 style).
+
+The wrench is added one DoF at a time in priority order (default yaw, surge, sway, heave, roll,
+pitch). Each DoF's thruster increment T^+[:, dof] tau_dof is scaled by the largest factor in [0, 1]
+that keeps every thruster inside [-f_max_neg, +f_max_pos] given what the earlier DoFs used, so the
+high-priority DoFs are kept exactly and the later ones shrink. Then force -> setpoint.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from vehicle.model import VehicleModel
+
+DOF_INDEX = {"surge": 0, "sway": 1, "heave": 2, "roll": 3, "pitch": 4, "yaw": 5}
+DEFAULT_PRIORITY = ("yaw", "surge", "sway", "heave", "roll", "pitch")
+
+
+@dataclass(frozen=True)
+class Allocation:
+    forces: np.ndarray      # N per thruster
+    setpoints: np.ndarray   # [-1, 1] per thruster
+    achieved: np.ndarray    # T f, the wrench actually produced
+    scale: np.ndarray       # factor applied to each DoF's request (1 = met)
+
+
+class Allocator:
+    def __init__(self, model: VehicleModel, priority: tuple[str, ...] = DEFAULT_PRIORITY):
+        self.model = model
+        self.T = model.T
+        self.T_pinv = np.linalg.pinv(model.T)
+        self.order = [DOF_INDEX[d] for d in priority]
+        if sorted(self.order) != list(range(6)):
+            raise ValueError(f"priority must name each of the six DoFs once: {priority}")
+        self.f_lo = -model.f_max_neg
+        self.f_hi = model.f_max_pos
+
+    def allocate(self, tau) -> Allocation:
+        tau = np.asarray(tau, dtype=float)
+        f = np.zeros(self.T.shape[1])
+        scale = np.ones(6)
+        for d in self.order:
+            if tau[d] == 0.0:
+                continue
+            df = self.T_pinv[:, d] * tau[d]
+            s = 1.0
+            for i in range(f.size):
+                if df[i] > 1e-12:
+                    s = min(s, max(0.0, (self.f_hi - f[i]) / df[i]))
+                elif df[i] < -1e-12:
+                    s = min(s, max(0.0, (self.f_lo - f[i]) / df[i]))
+            f = np.clip(f + s * df, self.f_lo, self.f_hi)
+            scale[d] = s
+        sp = self.model.thruster_map.force_to_setpoint(f)
+        return Allocation(forces=f, setpoints=sp, achieved=self.T @ f, scale=scale)
