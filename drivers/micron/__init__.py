@@ -1,0 +1,42 @@
+"""Tritech Micron imaging sonar (SeaNet protocol): sans-IO codec shared by driver and emulator."""
+
+from drivers.micron.codec import (
+    HOST,
+    MAX_HEX_LENGTH,
+    SONAR,
+    UNITS_PER_REV,
+    Alive,
+    BBUserData,
+    HdCtrl,
+    HeadCommand,
+    HeadData,
+    HeadInf,
+    HeadStatus,
+    Message,
+    MsgId,
+    RangeUnit,
+    ReBoot,
+    SendBBUser,
+    SendData,
+    SendVersion,
+    StopAlive,
+    SweepCode,
+    Unknown,
+    VersionData,
+    bearing_to_body_rad,
+    body_rad_to_bearing,
+    decode,
+    extract,
+    make_extractor,
+    make_framer,
+    rad_to_units,
+    units_to_rad,
+)
+
+__all__ = [
+    "HOST", "MAX_HEX_LENGTH", "SONAR", "UNITS_PER_REV", "Alive", "BBUserData", "HdCtrl",
+    "HeadCommand", "HeadData", "HeadInf", "HeadStatus", "Message", "MsgId", "RangeUnit",
+    "ReBoot", "SendBBUser", "SendData", "SendVersion", "StopAlive", "SweepCode", "Unknown",
+    "VersionData", "bearing_to_body_rad", "body_rad_to_bearing", "decode", "extract",
+    "make_extractor", "make_framer", "rad_to_units", "units_to_rad",
+]
