@@ -1,0 +1,33 @@
+"""Thruster drivers. ``dronecan_codec``: DroneCAN (UAVCAN v0) ESC messages on CAN (sans-IO)."""
+
+from drivers.thrusters.dronecan_codec import (
+    CanFrame,
+    CanId,
+    EscStatus,
+    NodeStatus,
+    RawCommand,
+    ReassemblerStats,
+    Received,
+    TransferReassembler,
+    decode,
+    encode,
+    parse_can_id,
+    raw_to_setpoint,
+    setpoint_to_raw,
+)
+
+__all__ = [
+    "CanFrame",
+    "CanId",
+    "EscStatus",
+    "NodeStatus",
+    "RawCommand",
+    "ReassemblerStats",
+    "Received",
+    "TransferReassembler",
+    "decode",
+    "encode",
+    "parse_can_id",
+    "raw_to_setpoint",
+    "setpoint_to_raw",
+]
