@@ -1,0 +1,344 @@
+"""Keller Series 30 bus codec: golden CRCs and frames, round trips, framer properties."""
+
+from __future__ import annotations
+
+import math
+import struct
+
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from drivers.depth import keller
+from drivers.depth.keller import (
+    ChannelReply,
+    ExceptionReply,
+    InitReply,
+    InitRequest,
+    ReadChannelRequest,
+    UnknownRequest,
+)
+from drivers.framing import REASONS, DecodeError, Framer, Skip
+
+SETTINGS = settings(max_examples=200, deadline=None,
+                    suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
+
+
+def bitwise_crc(data: bytes) -> int:
+    """CRC-16/MODBUS, written out bit by bit (independent of the codec's table)."""
+    crc = 0xFFFF
+    for byte in data:
+        crc ^= byte
+        for _ in range(8):
+            if crc & 1:
+                crc = (crc >> 1) ^ 0xA001
+            else:
+                crc >>= 1
+    return crc
+
+
+def keller_frame(hex_body: str) -> bytes:
+    """A Keller-function frame from hand-typed hex, CRC appended high byte first."""
+    body = bytes.fromhex(hex_body)
+    return body + bitwise_crc(body).to_bytes(2, "big")
+
+
+# ------------------------------------------------------------------------------------------------
+# golden
+# ------------------------------------------------------------------------------------------------
+
+
+def test_crc_check_values():
+    assert keller.crc16_modbus(b"\xfa\x30") == 0x0443 == bitwise_crc(b"\xfa\x30")
+    assert keller.crc16_modbus(b"\xfa\x49\x01") == 0xA1A7 == bitwise_crc(b"\xfa\x49\x01")
+    assert keller.crc16_modbus(b"123456789") == 0x4B37  # CRC-16/MODBUS catalogue check
+
+
+def test_request_check_frames():
+    assert InitRequest(250).encode() == bytes.fromhex("FA 30 04 43")
+    assert ReadChannelRequest(250, keller.Channel.P1).encode() == bytes.fromhex("FA 49 01 A1 A7")
+    assert keller.decode_request(bytes.fromhex("FA 30 04 43")) == InitRequest(250)
+    assert keller.decode(bytes.fromhex("FA 49 01 A1 A7")) == ReadChannelRequest(250, 1)
+
+
+def test_hand_typed_f73_reply():
+    raw = keller_frame("01 49 3F C0 00 00 BE")  # 1.5 (float32 BE), STAT 0xBE
+    assert raw[:-2].hex() == "01493fc00000be"
+    assert keller.decode_reply(raw) == ChannelReply(1, 1.5, 0xBE)
+    assert ChannelReply(1, 1.5, 0xBE).encode() == raw
+    out = keller.make_reply_framer().feed(raw)
+    assert out == [ChannelReply(1, 1.5, 0xBE)]
+
+
+def test_hand_typed_f48_reply_and_exception():
+    raw = keller_frame("FA 30 05 14 0C 20 00 00")
+    assert keller.decode_reply(raw) == InitReply(250, 5, 20, 12, 32, 0, 0)
+    exc = keller_frame("01 C9 20")  # F73 | 0x80, code 32: not initialised
+    got = keller.decode(exc)
+    assert got == ExceptionReply(1, 73, keller.ExceptionCode.NOT_INITIALISED)
+    assert got.encode() == exc
+
+
+def test_unknown_request_and_exception_answer():
+    f69 = keller_frame("01 45")  # read serial number: not implemented here
+    f30 = keller_frame("01 1E 05")  # read coefficient 5
+    f = keller.make_request_framer()
+    assert f.feed(f69 + f30 + InitRequest(1).encode()) == [
+        UnknownRequest(1, 69), UnknownRequest(1, 30, b"\x05"), InitRequest(1)]
+    reply = ExceptionReply(1, 69, keller.ExceptionCode.NOT_IMPLEMENTED).encode()
+    assert reply == keller_frame("01 C5 01")
+
+
+def test_known_size_requests_and_ambiguous_guess():
+    # F69 has a known 4-byte size even when its next bytes would make a valid 5-byte frame
+    f = keller.make_request_framer()
+    assert f.feed(keller_frame("01 45")) == [UnknownRequest(1, 69)]
+    with pytest.raises(ValueError):
+        UnknownRequest(1, 30)  # F30 carries one data byte
+    # an undocumented function whose 4-byte prefix has a valid CRC is read as 4 bytes
+    ambiguous = UnknownRequest(1, 1, b"\xc1")
+    assert keller.make_request_framer().feed(ambiguous.encode()) == [UnknownRequest(1, 1)]
+
+
+def test_modbus_functions_send_crc_low_byte_first():
+    body = bytes.fromhex("01 08")
+    assert UnknownRequest(1, 8).encode() == body + bitwise_crc(body).to_bytes(2, "little")
+
+
+@pytest.mark.parametrize(
+    "raw",
+    [
+        bytes.fromhex("FA 30 04 44"),  # CRC
+        bytes.fromhex("FA 30 04"),  # short
+        bytes.fromhex("00 30") + bitwise_crc(b"\x00\x30").to_bytes(2, "big"),  # address 0
+        bytes.fromhex("FA 31 00 00"),  # unknown reply function, bad CRC
+    ],
+)
+def test_decode_errors(raw):
+    with pytest.raises(DecodeError):
+        keller.decode(raw)
+    with pytest.raises(DecodeError):
+        keller.decode_reply(raw)
+
+
+def test_reply_framer_reasons():
+    good = ChannelReply(1, 2.0, 0).encode()
+    f = keller.make_reply_framer()
+    bad = bytearray(good)
+    bad[3] ^= 0x10
+    assert f.feed(b"\x00\xff" + bytes(bad) + good) == [ChannelReply(1, 2.0, 0)]
+    assert f.stats.bad_checksum >= 1 and f.stats.garbage >= 1
+    f = keller.make_reply_framer()
+    assert f.feed(b"\x01\x05" + good) == [ChannelReply(1, 2.0, 0)]  # 0x05: unknown function
+    assert f.stats.garbage == 2 and f.stats.bytes_dropped == 2  # 01 05, then 05 01
+
+
+def test_pressure_depth_conversion():
+    assert keller.pressure_to_depth(1.01325, 1025.0) == 0.0
+    assert keller.pressure_to_depth(1.01325 + 0.980665, 1000.0) == pytest.approx(10.0)
+    assert keller.depth_to_pressure(10.0, 1000.0) == pytest.approx(1.01325 + 0.980665)
+    assert keller.pressure_to_depth(2.0, 1000.0, atmospheric_bar=1.0, g=10.0) == pytest.approx(10)
+
+
+@SETTINGS
+@given(st.floats(-100, 6000), st.floats(990, 1050), st.floats(0.8, 1.2))
+def test_depth_pressure_inverse(depth, rho, atm):
+    p = keller.depth_to_pressure(depth, rho, atmospheric_bar=atm)
+    assert keller.pressure_to_depth(p, rho, atmospheric_bar=atm) == pytest.approx(depth, abs=1e-9)
+
+
+# ------------------------------------------------------------------------------------------------
+# round trips
+# ------------------------------------------------------------------------------------------------
+
+addr = st.integers(1, 250)
+u8 = st.integers(0, 255)
+f32 = st.floats(width=32, allow_nan=False)
+replies = st.one_of(
+    st.builds(InitReply, addr, u8, u8, u8, u8, u8, u8),
+    st.builds(ChannelReply, addr, f32, u8),
+    st.builds(ExceptionReply, addr, st.integers(0, 127), u8),
+)
+unknown_function = st.integers(0, 127).filter(lambda f: f not in (48, 73))
+
+
+def unambiguous(m: UnknownRequest) -> bool:
+    """Drop the documented ambiguity: a 5-byte guess whose first 4 bytes carry a valid CRC."""
+    raw = m.encode()
+    order = "big" if m.function > 16 else "little"
+    return len(raw) == 4 or raw[2:4] != bitwise_crc(raw[:2]).to_bytes(2, order)
+
+
+requests = st.one_of(
+    st.builds(InitRequest, addr),
+    st.builds(ReadChannelRequest, addr, u8),
+    st.builds(UnknownRequest, addr,
+              unknown_function.filter(lambda f: f not in keller.UNKNOWN_REQUEST_SIZES),
+              st.binary(max_size=1)).filter(unambiguous),
+    st.builds(UnknownRequest, addr, st.sampled_from([30, 32, 66]),
+              st.binary(min_size=1, max_size=1)),
+    st.builds(UnknownRequest, addr, st.just(69)),
+)
+
+
+@SETTINGS
+@given(st.floats(width=32, allow_nan=False), u8)
+def test_float_is_big_endian(value, stat):
+    raw = ChannelReply(7, value, stat).encode()
+    assert raw[2:6] == struct.pack(">f", value) and raw[6] == stat
+    assert raw[-2:] == bitwise_crc(raw[:-2]).to_bytes(2, "big")
+
+
+def test_nan_reply_survives():
+    got = keller.decode_reply(ChannelReply(1, math.nan, 0).encode())
+    assert math.isnan(got.value)
+
+
+@SETTINGS
+@given(replies)
+def test_reply_round_trip(msg):
+    raw = msg.encode()
+    assert len(raw) == {InitReply: 10, ChannelReply: 9, ExceptionReply: 5}[type(msg)]
+    assert keller.decode_reply(raw) == msg == keller.decode(raw)
+    assert keller.make_reply_framer().feed(raw) == [msg]
+
+
+@SETTINGS
+@given(requests)
+def test_request_round_trip(msg):
+    raw = msg.encode()
+    assert keller.decode_request(raw) == msg == keller.decode(raw)
+    assert keller.make_request_framer().feed(raw) == [msg]
+
+
+@SETTINGS
+@given(st.binary(max_size=64))
+def test_crc_matches_bitwise(data):
+    assert keller.crc16_modbus(data) == bitwise_crc(data)
+
+
+# ------------------------------------------------------------------------------------------------
+# framer properties (host side replies, device side requests)
+# ------------------------------------------------------------------------------------------------
+
+
+def strict_framer(extract) -> tuple[Framer, list]:
+    errors: list = []
+
+    def checked(buf, start):
+        try:
+            res = extract(buf, start)
+            if isinstance(res, Skip):
+                assert res.count >= 1 and res.reason in REASONS, res
+            elif res is not None:
+                assert 0 < res.size <= len(buf) - start, res
+            return res
+        except Exception as exc:  # noqa: BLE001 - reported by the test
+            errors.append(exc)
+            raise
+
+    return Framer(checked), errors
+
+
+def feed_all(extract, chunks) -> tuple[list, Framer]:
+    f, errors = strict_framer(extract)
+    out = []
+    for c in chunks:
+        out += f.feed(c)
+    assert not errors, errors
+    return out, f
+
+
+def split(data: bytes, cuts: list[int]) -> list[bytes]:
+    points = sorted({min(c, len(data)) for c in cuts})
+    out, prev = [], 0
+    for p in points:
+        out.append(data[prev:p])
+        prev = p
+    return out + [data[prev:]]
+
+
+def comparable(f: Framer) -> tuple:
+    s = f.stats
+    return (s.frames, s.bytes_dropped, s.bad_checksum, s.bad_length, s.bad_payload, len(f))
+
+
+CODECS = {"reply": (keller.extract_reply, replies), "request": (keller.extract_request, requests)}
+# A reply's size follows from its function byte, so a cut frame at the end of a stream waits for
+# bytes that will never come (the driver resets the framer on a reply timeout). Address 0 never
+# starts a frame: this many zeros complete any candidate and are then dropped.
+FLUSH = bytes(10)
+codec_names = st.sampled_from(sorted(CODECS))
+
+
+@SETTINGS
+@given(codec_names, st.binary(max_size=400), st.lists(st.integers(0, 400), max_size=6))
+def test_random_bytes_never_raise(name, data, cuts):
+    extract = CODECS[name][0]
+    feed_all(extract, split(data, cuts))
+    buf = bytearray(data)
+    for start in range(len(buf)):
+        extract(buf, start)
+
+
+@SETTINGS
+@given(st.data(), codec_names, st.binary(max_size=200))
+def test_frames_after_garbage_recovered(data, name, garbage):
+    extract, frames = CODECS[name]
+    msgs = data.draw(st.lists(frames, min_size=1, max_size=5))
+    out, _ = feed_all(extract, [garbage + b"".join(m.encode() for m in msgs) + FLUSH])
+    assert out[len(out) - len(msgs):] == msgs
+
+
+@SETTINGS
+@given(st.data(), codec_names)
+def test_mutated_frame_then_later_frames_recovered(data, name):
+    extract, frames = CODECS[name]
+    before = data.draw(st.lists(frames, max_size=2))
+    victim = data.draw(frames).encode()
+    after = data.draw(st.lists(frames, min_size=1, max_size=3))
+    i = data.draw(st.integers(0, len(victim) - 1))
+    op = data.draw(st.sampled_from(["flip", "delete", "insert", "truncate"]))
+    if op == "flip":
+        victim = victim[:i] + bytes([victim[i] ^ data.draw(st.integers(1, 255))]) + victim[i + 1:]
+    elif op == "delete":
+        victim = victim[:i] + victim[i + 1:]
+    elif op == "insert":
+        victim = victim[:i] + bytes([data.draw(u8)]) + victim[i:]
+    else:
+        victim = victim[:i]
+    stream = b"".join(m.encode() for m in before) + victim + b"".join(m.encode() for m in after)
+    stream += FLUSH
+    out, _ = feed_all(extract, [stream])
+    assert out[: len(before)] == before
+    assert out[len(out) - len(after):] == after
+
+
+@SETTINGS
+@given(st.data(), codec_names, st.lists(st.binary(max_size=20), max_size=4),
+       st.lists(st.integers(0, 200), max_size=8))
+def test_one_byte_at_a_time_equals_one_chunk(data, name, junk, cuts):
+    extract, frames = CODECS[name]
+    parts = [m.encode() for m in data.draw(st.lists(frames, max_size=5))]
+    stream = b"".join(j + p for j, p in zip(junk + [b""] * len(parts), parts))
+    whole, fw = feed_all(extract, [stream])
+    single, fs = feed_all(extract, [stream[k:k + 1] for k in range(len(stream))])
+    pieces, fp = feed_all(extract, split(stream, cuts))
+    assert whole == single == pieces
+    assert comparable(fw) == comparable(fs) == comparable(fp)
+
+
+@SETTINGS
+@given(st.data(), codec_names)
+def test_truncation_waits_then_completes(data, name):
+    extract, frames = CODECS[name]
+    msgs = data.draw(st.lists(frames, min_size=1, max_size=5))
+    parts = [m.encode() for m in msgs]
+    stream = b"".join(parts)
+    cut = data.draw(st.integers(0, len(stream)))
+    f, errors = strict_framer(extract)
+    first = f.feed(stream[:cut])
+    ends = [sum(map(len, parts[: k + 1])) for k in range(len(parts))]
+    assert first == [m for m, e in zip(msgs, ends) if e <= cut]
+    assert first + f.feed(stream[cut:]) == msgs
+    assert not errors
