@@ -89,6 +89,80 @@ def sim(
             typer.echo(f"recorded {summary['recorded_messages']} messages to {out}")
 
 
+DEVICE_NAMES = ("micron", "dvl", "ahrs", "depth", "thrusters")
+_EXTRA = {"allow_extra_args": True, "ignore_unknown_options": True}
+
+
+def _device(name: str) -> str:
+    if name not in DEVICE_NAMES:
+        raise typer.BadParameter(f"unknown device {name!r}; one of {', '.join(DEVICE_NAMES)}")
+    return name
+
+
+@app.command(context_settings=_EXTRA)
+def probe(
+    ctx: typer.Context,
+    device: str = typer.Argument(..., help="micron | dvl | ahrs | depth | thrusters"),
+    port: str = typer.Argument(..., help="/dev/ttyUSB0, /dev/pts/N, socket://host:port, or a CAN port "
+                                         "(virtual:ch, socketcan:can0, socketcand:host:port/can0)"),
+    count: int = typer.Option(0, help="stop after N messages (0 = until Ctrl-C)"),
+    timeout: float = typer.Option(10.0, help="fail if nothing is decoded within this many seconds"),
+    setpoints: Optional[str] = typer.Option(None, help="thrusters: s1,...,s5 in [-1, 1] (default all 0)"),
+) -> None:
+    """Open a device, run its host sequence and print each decoded message as a JSON line.
+
+    Device options follow as --key value (e.g. --range-m 20 --step "0.9 deg")."""
+    import asyncio
+
+    from onboard.probe import parse_options, probe as run_probe
+
+    _device(device)
+    try:
+        opts = parse_options(list(ctx.args))
+        sp = None
+        if device == "thrusters":
+            sp = _floats(setpoints, 5, "--setpoints", -1.0, 1.0) or [0.0] * 5
+        elif setpoints is not None:
+            raise typer.BadParameter("--setpoints is for the thrusters")
+        rc = asyncio.run(run_probe(device, port, count, timeout, opts, sp))
+    except ConfigError as err:
+        _fail(str(err))
+    raise typer.Exit(rc)
+
+
+@app.command(context_settings=_EXTRA)
+def emulate(
+    ctx: typer.Context,
+    device: str = typer.Argument(..., help="micron | dvl | ahrs | depth | thrusters"),
+    pty: bool = typer.Option(False, "--pty", help="serve on a new pseudo-terminal (its path is printed)"),
+    tcp: Optional[int] = typer.Option(None, "--tcp", help="serve on this TCP port of 127.0.0.1 (0 = any); "
+                                                          "thrusters: a socketcand server"),
+    motion: str = typer.Option("still", help="still | turn | circle"),
+    yaw_rate: float = typer.Option(0.1, help="rad/s for --motion turn/circle"),
+    surge: float = typer.Option(0.3, help="m/s for --motion circle"),
+    seed: int = typer.Option(0, help="noise seed"),
+    vehicle: Path = typer.Option(DEFAULT_VEHICLE, help="vehicle config (sensor mounts)"),
+    tank: Path = typer.Option(DEFAULT_TANK, help="environment config (walls, start pose)"),
+) -> None:
+    """Run one device emulator standalone until stopped. Prints {"device", "port"} first.
+
+    Emulator options follow as --key value (e.g. --replies-per-send 1 --noise 0.002)."""
+    import asyncio
+
+    from onboard.probe import emulate as run_emulate, parse_options
+
+    _device(device)
+    if motion not in ("still", "turn", "circle"):
+        raise typer.BadParameter("--motion must be still, turn or circle")
+    try:
+        opts = parse_options(list(ctx.args))
+        rc = asyncio.run(run_emulate(device, pty, tcp, motion, yaw_rate, surge, seed, opts,
+                                     _cfg_path(vehicle), _cfg_path(tank)))
+    except ConfigError as err:
+        _fail(str(err))
+    raise typer.Exit(rc)
+
+
 @config_app.command("show")
 def config_show(
     as_json: bool = typer.Option(False, "--json", help="JSON output"),
