@@ -1,0 +1,191 @@
+"""zenoh bridge of the daemon: publishing, subscriptions and commands, all under ``auv/<id>/``.
+
+* Sessions are configured explicitly: listen/connect endpoints on loopback by default, multicast
+  and gossip scouting off (``shared/reference/stack.md`` rules 1-4). zenoh has no asyncio API:
+  opening and closing run in a worker thread; callbacks run on zenoh's threads and only hand
+  work to the event loop (``call_soon_threadsafe``), so nothing blocks zenoh.
+* Payloads are JSON. Incoming messages are decoded by :mod:`msgspec` into typed structs that
+  reject unknown fields and wrong types; a bad message is dropped with a counted, logged
+  reason, never raised into the daemon.
+* Commands are queries (request/reply): the handler runs on the event loop and its result is
+  the acknowledgement sent back to the caller.
+* Every published message can be mirrored into the MCAP recorder (``recorder`` hook).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import logging
+import threading
+from collections import Counter
+from dataclasses import dataclass
+from typing import Any, Awaitable, Callable
+
+import msgspec
+
+from common.tomlconf import q
+
+log = logging.getLogger(__name__)
+_enc = msgspec.json.Encoder()
+
+
+@dataclass(frozen=True, kw_only=True)
+class ZenohConfig:
+    mode: str = q("peer", choices=("peer", "client", "router"))
+    listen: tuple[str, ...] = q(("tcp/127.0.0.1:7447",), length=(0, 16))
+    connect: tuple[str, ...] = q((), length=(0, 16))
+    multicast_scouting: bool = q(False, doc="leave off: it would announce on the LAN")
+    gossip_scouting: bool = q(False)
+    extra_json5: str = q("", doc="extra JSON5 merged into the config (TLS, ACL: see docs/security.md)")
+
+    def to_json5(self) -> str:
+        cfg: dict[str, Any] = {
+            "mode": self.mode,
+            "scouting": {"multicast": {"enabled": self.multicast_scouting},
+                         "gossip": {"enabled": self.gossip_scouting}},
+            "connect": {"endpoints": list(self.connect)},
+        }
+        if self.mode != "client":
+            cfg["listen"] = {"endpoints": list(self.listen)}
+        return json.dumps(cfg)
+
+
+def open_session(cfg: ZenohConfig):
+    import zenoh
+
+    zc = zenoh.Config.from_json5(cfg.to_json5())
+    if cfg.extra_json5:
+        for k, v in json.loads(cfg.extra_json5).items():
+            zc.insert_json5(k, json.dumps(v))
+    return zenoh.open(zc)
+
+
+class Bus:
+    """One zenoh session for one vehicle's key space ``auv/<vehicle_id>/``."""
+
+    def __init__(self, session, vehicle_id: str, loop: asyncio.AbstractEventLoop | None = None):
+        self.session = session
+        self.prefix = f"auv/{vehicle_id}"
+        self.loop = loop or asyncio.get_event_loop()
+        self.recorder: Callable[[str, dict], None] | None = None
+        self.published = Counter()
+        self.rejected = Counter()        # by reason
+        self._decls: list[Any] = []
+        self._pubs: dict[str, Any] = {}
+        self._lock = threading.Lock()
+        self.closed = False
+
+    @classmethod
+    async def open(cls, cfg: ZenohConfig, vehicle_id: str) -> "Bus":
+        loop = asyncio.get_running_loop()
+        session = await loop.run_in_executor(None, open_session, cfg)
+        return cls(session, vehicle_id, loop)
+
+    def key(self, suffix: str) -> str:
+        return f"{self.prefix}/{suffix}"
+
+    # ---- out ---------------------------------------------------------------------------------
+
+    def publish(self, suffix: str, payload: dict, record: bool = True) -> None:
+        key = self.key(suffix)
+        data = _enc.encode(payload)
+        if not self.closed:
+            pub = self._pubs.get(key)
+            if pub is None:
+                pub = self._pubs[key] = self.session.declare_publisher(key)
+            try:
+                pub.put(data)
+                self.published[suffix] += 1
+            except Exception as e:  # a closed or failing session must not stop control
+                self.rejected[f"publish: {type(e).__name__}"] += 1
+        if record and self.recorder is not None:
+            self.recorder(key, payload)
+
+    # ---- in ----------------------------------------------------------------------------------
+
+    def subscribe(self, suffix: str, typ: type, handler: Callable[[Any], None]) -> None:
+        """Decode each sample as ``typ`` (a msgspec Struct) and call ``handler`` on the loop."""
+        dec = msgspec.json.Decoder(typ)
+        key = self.key(suffix)
+
+        def on_sample(sample) -> None:
+            try:
+                msg = dec.decode(sample.payload.to_bytes())
+            except (msgspec.ValidationError, msgspec.DecodeError) as e:
+                self._reject(suffix, str(e))
+                return
+            self.loop.call_soon_threadsafe(self._deliver, handler, msg, suffix)
+
+        self._decls.append(self.session.declare_subscriber(key, on_sample))
+
+    def _deliver(self, handler, msg, suffix) -> None:
+        try:
+            handler(msg)
+        except ValueError as e:
+            self._reject(suffix, str(e))
+        except Exception:
+            self.rejected[f"{suffix}: handler error"] += 1
+            log.exception("handler for %s failed", suffix)
+
+    def _reject(self, suffix: str, reason: str) -> None:
+        with self._lock:
+            self.rejected[f"{suffix}: {reason.splitlines()[0][:80]}"] += 1
+        log.warning("rejected message on %s: %s", suffix, reason)
+
+    def queryable(self, suffix: str, typ: type, handler: Callable[[Any], Awaitable[dict] | dict],
+                  timeout: float = 2.0) -> None:
+        """A command endpoint: the reply is the handler's result (an acknowledgement dict)."""
+        dec = msgspec.json.Decoder(typ)
+        key = self.key(suffix)
+
+        def on_query(query) -> None:
+            try:
+                raw = query.payload.to_bytes() if query.payload is not None else b"{}"
+                msg = dec.decode(raw)
+            except (msgspec.ValidationError, msgspec.DecodeError) as e:
+                self._reject(suffix, str(e))
+                query.reply(key, _enc.encode({"ok": False, "error": f"invalid: {e}"}))
+                return
+            fut = asyncio.run_coroutine_threadsafe(self._run_handler(handler, msg), self.loop)
+            try:
+                ack = fut.result(timeout)
+            except Exception as e:
+                ack = {"ok": False, "error": f"{type(e).__name__}: {e}"}
+            query.reply(key, _enc.encode(ack))
+
+        self._decls.append(self.session.declare_queryable(key, on_query))
+
+    async def _run_handler(self, handler, msg) -> dict:
+        try:
+            res = handler(msg)
+            if asyncio.iscoroutine(res):
+                res = await res
+            return res
+        except ValueError as e:
+            return {"ok": False, "error": str(e)}
+
+    async def close(self) -> None:
+        if self.closed:
+            return
+        self.closed = True
+        for d in self._decls + list(self._pubs.values()):
+            try:
+                d.undeclare()
+            except Exception:
+                pass
+        await self.loop.run_in_executor(None, self.session.close)
+
+
+async def request(session, key: str, payload: dict, timeout: float = 3.0) -> list[dict]:
+    """Shore side: send one command and collect the acknowledgements."""
+    loop = asyncio.get_running_loop()
+
+    def do() -> list[dict]:
+        out = []
+        for rep in session.get(key, payload=_enc.encode(payload), timeout=timeout):
+            if rep.ok is not None:
+                out.append(json.loads(rep.ok.payload.to_bytes()))
+        return out
+
+    return await loop.run_in_executor(None, do)
