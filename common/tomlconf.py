@@ -14,13 +14,12 @@ bounds), nested tuples (matrices), nested dataclasses (TOML tables) and ``tuple[
 
 from __future__ import annotations
 
-import dataclasses
 import math
 import re
 import tomllib
 import types
 import typing
-from dataclasses import MISSING, dataclass, field, fields, is_dataclass
+from dataclasses import MISSING, field, fields, is_dataclass
 from pathlib import Path
 from typing import Any, TypeVar
 
@@ -122,6 +121,10 @@ def _convert(tp: Any, value: Any, meta: dict[str, Any], path: str, key: str, uni
         if not isinstance(value, dict):
             raise ConfigError(path, key, f"expected a table, got {type(value).__name__}")
         return from_dict(tp, value, path, key + ".")
+    if tp is dict or typing.get_origin(tp) is dict:
+        if not isinstance(value, dict):
+            raise ConfigError(path, key, f"expected a table, got {type(value).__name__}")
+        return dict(value)  # a free-form table, validated by whoever consumes it
     if tp is bool:
         if not isinstance(value, bool):
             raise ConfigError(path, key, f"expected true or false, got {value!r}")
@@ -191,17 +194,22 @@ def from_dict(cls: type[T], data: dict[str, Any], path: str | Path = "<config>",
     return obj
 
 
-def load(cls: type[T], path: str | Path) -> T:
+def read_toml(path: str | Path) -> dict[str, Any]:
     p = Path(path)
     try:
         text = p.read_text(encoding="utf-8")
     except OSError as e:
         raise ConfigError(p, "", f"cannot read: {e.strerror or e}") from None
     try:
-        data = tomllib.loads(text)
+        return tomllib.loads(text)
     except tomllib.TOMLDecodeError as e:
         raise ConfigError(p, "", f"not valid TOML: {e}") from None
-    return from_dict(cls, data, p)
+
+
+def load(cls: type[T], path: str | Path, ignore: tuple[str, ...] = ()) -> T:
+    """Load ``cls`` from a TOML file; top-level tables named in ``ignore`` are left to others."""
+    data = {k: v for k, v in read_toml(path).items() if k not in ignore}
+    return from_dict(cls, data, path)
 
 
 def to_dict(obj: Any) -> Any:
@@ -213,4 +221,4 @@ def to_dict(obj: Any) -> Any:
     return obj
 
 
-__all__ = ["ConfigError", "q", "from_dict", "load", "to_dict", "UNITS", "dataclass", "dataclasses"]
+__all__ = ["ConfigError", "q", "from_dict", "load", "read_toml", "to_dict", "UNITS"]

@@ -206,8 +206,14 @@ def point_in_polygon(n: float, e: float, poly: tuple[tuple[float, float], ...]) 
 CONFIG_DIR = Path(__file__).resolve().parent.parent / "config"
 
 
+# Top-level tables of the vehicle file that belong to the onboard runtime. The vehicle model
+# skips them; ``onboard.config`` validates them as strictly.
+RUNTIME_SECTIONS = ("runtime", "devices", "navigation", "control", "safety", "zenoh", "recording",
+                    "guidance", "perception", "emulation")
+
+
 def load_vehicle(path: str | Path = CONFIG_DIR / "girona500.toml") -> Vehicle:
-    return load(Vehicle, path)
+    return load(Vehicle, path, ignore=RUNTIME_SECTIONS)
 
 
 def load_environment(path: str | Path = CONFIG_DIR / "tank.toml") -> Environment:
