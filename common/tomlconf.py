@@ -72,8 +72,10 @@ def q(
     """Declare a config field. ``unit`` may be one SI unit or one per vector element."""
     meta = dict(unit=unit, min=min, max=max, min_open=min_open, max_open=max_open,
                 choices=choices, length=length, doc=doc)
-    if isinstance(default, (list, dict)):
-        raise TypeError("mutable default")
+    if isinstance(default, list):
+        raise TypeError("use a tuple for a sequence default")
+    if isinstance(default, dict):  # free-form table: a fresh copy per instance
+        return field(default_factory=lambda d=default: dict(d), metadata=meta)
     return field(default=default, metadata=meta)
 
 
