@@ -200,8 +200,11 @@ class Driver(ABC):
                 raise Stall(f"{self.device}: no data for {timeout:g} s")
             self._frame_event.clear()
             try:
-                await asyncio.wait_for(self._frame_event.wait(), remaining)
-            except asyncio.TimeoutError:
+                # asyncio.timeout, not wait_for: in 3.11 wait_for can swallow a cancellation
+                # that races with the event (deterministically so in lockstep).
+                async with asyncio.timeout(remaining):
+                    await self._frame_event.wait()
+            except TimeoutError:
                 pass
         return self._frames.popleft()
 
@@ -275,10 +278,7 @@ class Driver(ABC):
         finally:
             stopper.cancel()
             body.cancel()
-            try:
-                await body
-            except BaseException:
-                pass
+            await asyncio.gather(body, return_exceptions=True)  # our own cancel still propagates
             await self._teardown()
             if not self._stop.is_set():
                 self._set_state(DriverState.DISCONNECTED)
@@ -308,10 +308,7 @@ class Driver(ABC):
     async def _teardown(self) -> None:
         if self._reader_task is not None:
             self._reader_task.cancel()
-            try:
-                await self._reader_task
-            except BaseException:
-                pass
+            await asyncio.gather(self._reader_task, return_exceptions=True)
             self._reader_task = None
         if self.transport is not None:
             try:

@@ -213,10 +213,9 @@ class SerialEmulator(ABC):
                         log.exception("%s emulator: request failed", self.device)
         finally:
             out.cancel()
-            try:
-                await out
-            except BaseException:
-                pass
+            # gather(return_exceptions) keeps the child's errors but lets our own cancellation
+            # through; a bare try/except BaseException here would swallow it.
+            await asyncio.gather(out, return_exceptions=True)
             self._tx = None
 
     async def _output_guard(self) -> None:

@@ -118,8 +118,9 @@ class CanTransport:
                 return self._to_rx(m)
             self._event.clear()
             try:
-                await asyncio.wait_for(self._event.wait(), self.POLL)
-            except asyncio.TimeoutError:
+                async with asyncio.timeout(self.POLL):  # not wait_for: it can swallow a cancel
+                    await self._event.wait()
+            except TimeoutError:
                 pass
 
     def recv_nowait(self) -> RxFrame | None:

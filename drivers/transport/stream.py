@@ -275,14 +275,15 @@ async def open_stream(url: str, *, baudrate: int = 115200, timeout: float = 5.0)
 
         if not os.path.exists(target):
             raise TransportClosed(f"{target}: no such device")
-        reader, writer = await asyncio.wait_for(
-            serial_asyncio_fast.open_serial_connection(url=target, baudrate=baud), timeout)
+        async with asyncio.timeout(timeout):
+            reader, writer = await serial_asyncio_fast.open_serial_connection(url=target, baudrate=baud)
         tr = AsyncioStreamTransport(reader, writer, url)
     elif kind == "tcp":
         host, _, port = target.rpartition(":")
         try:
-            reader, writer = await asyncio.wait_for(asyncio.open_connection(host, int(port)), timeout)
-        except (OSError, asyncio.TimeoutError) as e:
+            async with asyncio.timeout(timeout):
+                reader, writer = await asyncio.open_connection(host, int(port))
+        except (OSError, TimeoutError) as e:
             raise TransportClosed(f"{url}: cannot connect: {e}") from e
         tr = AsyncioStreamTransport(reader, writer, url)
     else:
