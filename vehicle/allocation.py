@@ -27,10 +27,18 @@ class Allocation:
 
 
 class Allocator:
-    def __init__(self, model: VehicleModel, priority: tuple[str, ...] = DEFAULT_PRIORITY):
+    """``disabled``: thrusters known dead (an ESC offline); they get zero force and the pseudo-
+    inverse is taken over the others, so the DoFs they still span are kept."""
+
+    def __init__(self, model: VehicleModel, priority: tuple[str, ...] = DEFAULT_PRIORITY,
+                 disabled: tuple[int, ...] = ()):
         self.model = model
         self.T = model.T
-        self.T_pinv = np.linalg.pinv(model.T)
+        mask = np.ones(model.T.shape[1], dtype=bool)
+        mask[list(disabled)] = False
+        self.disabled = tuple(disabled)
+        self.T_pinv = np.zeros((model.T.shape[1], 6))
+        self.T_pinv[mask] = np.linalg.pinv(model.T[:, mask])
         self.order = [DOF_INDEX[d] for d in priority]
         if sorted(self.order) != list(range(6)):
             raise ValueError(f"priority must name each of the six DoFs once: {priority}")
