@@ -46,6 +46,8 @@ UNITS: dict[str, dict[str, float]] = {
     "N*m*s": {"N*m*s": 1.0, "kg*m^2/s": 1.0},
     "N*m*s^2": {"N*m*s^2": 1.0, "kg*m^2": 1.0},
     "1": {"": 1.0},
+    # Tritech head angles: 1/16 gradian, 6400 per revolution
+    "1/16grad": {"1/16grad": 1.0, "grad": 16.0, "deg": 6400.0 / 360.0, "rad": 3200.0 / math.pi},
 }
 
 _NUM_UNIT = re.compile(r"^\s*([-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?)\s*(.*?)\s*$")
@@ -77,6 +79,11 @@ def q(
     if isinstance(default, dict):  # free-form table: a fresh copy per instance
         return field(default_factory=lambda d=default: dict(d), metadata=meta)
     return field(default=default, metadata=meta)
+
+
+def convert(value: Any, unit: str | None, name: str = "value") -> float:
+    """A number, or a "value unit" string, in the SI (or named) ``unit``; ConfigError if wrong."""
+    return _scalar(value, unit, {}, "<argument>", name)
 
 
 def _range_text(meta: dict[str, Any], unit: str | None) -> str:
@@ -223,4 +230,4 @@ def to_dict(obj: Any) -> Any:
     return obj
 
 
-__all__ = ["ConfigError", "q", "from_dict", "load", "read_toml", "to_dict", "UNITS"]
+__all__ = ["ConfigError", "q", "convert", "from_dict", "load", "read_toml", "to_dict", "UNITS"]

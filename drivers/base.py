@@ -226,14 +226,19 @@ class Driver(ABC):
         self._frames.clear()
 
     def publish(self, measurement: Any) -> None:
+        """Hand a measurement to subscribers; it also proves the device alive (watchdog)."""
         self.counters.measurements += 1
         self.last_measurement_t = self.clock.now()
         self._consecutive_stalls = 0
         if self.state == DriverState.DEGRADED:
             self._set_state(DriverState.STREAMING)
+        self.notify(measurement)
+
+    def notify(self, message: Any) -> None:
+        """Hand a message to subscribers without counting it as a measurement (a status)."""
         for cb in self._subscribers:
             try:
-                cb(measurement)
+                cb(message)
             except Exception:  # a consumer bug must not stop the device
                 self.counters.subscriber_errors += 1
                 log.exception("%s: subscriber failed", self.device)
