@@ -19,6 +19,7 @@ from typing import Any
 
 from common.clock import RealClock
 from common.tomlconf import ConfigError, from_dict
+from drivers.transport import PortError, TransportClosed
 from onboard.devices import DEVICES
 
 
@@ -66,7 +67,11 @@ async def probe(device: str, port: str, count: int, timeout: float, options: dic
     drv_cls, cfg_cls = spec.driver()
     cfg = from_dict(cfg_cls, options, f"<{device} options>")
     clock = RealClock()
-    drv = drv_cls(port, clock, cfg)
+    try:
+        drv = drv_cls(port, clock, cfg)
+    except (PortError, TransportClosed) as e:
+        sys.stderr.write(f"auv: error: {e}\n")
+        return 2
     n = 0
     done = asyncio.Event()
 

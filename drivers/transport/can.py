@@ -80,7 +80,9 @@ class CanTransport:
             _VIRTUAL_PEERS.setdefault(self.spec["channel"], weakref.WeakSet()).add(self)
         else:
             self._reader = can.AsyncBufferedReader()
-            self._notifier = can.Notifier(self.bus, [self._reader], loop=asyncio.get_running_loop())
+            # a short reader timeout: Notifier.stop() joins its thread, which otherwise blocks
+            # the loop for up to python-can's default 1 s
+            self._notifier = can.Notifier(self.bus, [self._reader], timeout=0.05, loop=asyncio.get_running_loop())
 
     def _now(self) -> float:
         return self.clock.now() if self.clock is not None else asyncio.get_running_loop().time()

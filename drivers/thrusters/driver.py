@@ -1,0 +1,450 @@
+"""Thruster driver: DroneCAN (UAVCAN v0) ESCs on a CAN bus (protocols.md §6).
+
+The driver is the bus master of the ESC bank. It owns:
+
+* a **tx task** sending ``uavcan.equipment.esc.RawCommand`` (1030) from our node id at
+  ``command_rate`` Hz, transfer ids incrementing mod 32, carrying the latest
+  :meth:`ThrusterDriver.set_setpoints` (one normalised setpoint per ESC in COLA2 order, clipped
+  to [-1, 1], NaN -> 0, mapped to int14 +-8191 by the codec). The same tick checks for silent
+  ESCs, so the silence detection is as exact as the command period.
+* an **rx task** feeding every frame to a :class:`TransferReassembler` and publishing
+  :class:`EscStatusSample` (1034) and :class:`NodeStatusSample` (341) to the subscribers.
+
+Per-ESC state (``esc_states()``): an ESC is *online* once any transfer from its node id has
+arrived, and goes *offline* after ``esc_silent_timeout`` s of silence (DroneCAN: a node silent
+for 3 s is offline); each transition is published as :class:`EscOnline`. An ESC never heard is
+flagged offline ``esc_silent_timeout`` after the session opened.
+
+``health()`` is healthy when the bus is open, every ESC is online, reports no ERROR/CRITICAL
+health and reports the esc_index its node id is configured for. ``stop()`` makes ``run()`` send
+``stop_repeats`` zero commands (one command period apart) before closing the bus.
+
+The transport is :class:`drivers.transport.CanTransport`; a closed transport (the socketcand
+server went away: detected by the next send) reconnects with exponential backoff. The
+python-can socketcand client connects and handshakes *blocking* inside ``CanTransport``'s
+constructor, so before it the driver probes the TCP port asynchronously (a server that is not
+there is a connect failure, not a 10 s busy-wait of the event loop); a socketcand server must
+not run on the driver's own event loop (it could not answer the blocking handshake).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+import math
+from dataclasses import dataclass
+from typing import Any, Callable, Sequence
+
+from common.clock import Clock
+from common.tomlconf import q
+from drivers.base import Backoff, DriverCounters, DriverHealth, DriverState
+from drivers.measurements import EscOnline, EscStatusSample, NodeStatusSample
+from drivers.thrusters.dronecan_codec import (
+    CanFrame,
+    EscStatus,
+    NodeStatus,
+    RawCommand,
+    Received,
+    TransferReassembler,
+    encode,
+)
+from drivers.transport.can import CanTransport, parse_can_port
+from drivers.transport.stream import PortError, TransportClosed
+
+log = logging.getLogger(__name__)
+
+HEALTH_NAMES = {0: "ok", 1: "warning", 2: "error", 3: "critical"}
+MODE_NAMES = {0: "operational", 1: "initialization", 2: "maintenance", 3: "software_update",
+              7: "offline"}
+
+
+def health_name(h: int) -> str:
+    return HEALTH_NAMES.get(h, f"health_{h}")
+
+
+def mode_name(m: int) -> str:
+    return MODE_NAMES.get(m, f"mode_{m}")
+
+
+@dataclass(frozen=True, kw_only=True)
+class ThrusterConfig:
+    node_id: int = q(10, min=1, max=127, doc="our DroneCAN node id (source of RawCommand)")
+    esc_node_ids: tuple[int, ...] = q((20, 21, 22, 23, 24), length=(1, 20), min=1, max=127,
+                                      doc="ESC node ids; position k = esc_index k (COLA2 order: "
+                                          "surge port, surge stbd, heave bow, heave stern, sway)")
+    command_rate: float = q(20.0, unit="Hz", min=1.0, max=500.0, doc="RawCommand rate")
+    priority: int = q(16, min=0, max=31, doc="CAN priority of RawCommand (0 highest)")
+    esc_silent_timeout: float = q(3.0, unit="s", min=0.05, max=60.0,
+                                  doc="an ESC silent this long is offline")
+    setpoint_timeout: float = q(0.0, unit="s", min=0.0, max=60.0,
+                                doc="command zeros when set_setpoints() was not called for this "
+                                    "long; 0 = hold the last setpoints")
+    stop_repeats: int = q(3, min=0, max=100, doc="zero commands sent by stop() before closing")
+    reassembly_timeout: float = q(1.0, unit="s", min=0.01, max=10.0,
+                                  doc="an incomplete multi-frame transfer is dropped after this")
+    reconnect_initial: float = q(0.5, unit="s", min=0.01, max=60.0)
+    reconnect_max: float = q(8.0, unit="s", min=0.01, max=600.0)
+
+    def __post_init__(self) -> None:
+        ids = list(self.esc_node_ids)
+        if len(set(ids)) != len(ids):
+            raise ValueError(f"esc_node_ids must be unique: {ids}")
+        if self.node_id in ids:
+            raise ValueError(f"node_id {self.node_id} is also an ESC node id")
+
+
+@dataclass
+class ThrusterCounters(DriverCounters):
+    commands_sent: int = 0          # RawCommand transfers
+    command_frames: int = 0
+    send_failures: int = 0
+    esc_offline_events: int = 0
+    esc_online_events: int = 0
+    status_received: int = 0
+    node_status_received: int = 0
+    foreign_transfers: int = 0      # from nodes that are not our ESCs (another master's commands...)
+    esc_index_mismatches: int = 0   # Status whose esc_index differs from the node's configured one
+
+
+@dataclass
+class EscState:
+    node_id: int
+    esc_index: int
+    online: bool | None = None      # None: not heard yet, not yet timed out
+    last_heard: float | None = None
+    last_status: EscStatusSample | None = None
+    last_node_status: NodeStatusSample | None = None
+    offline_events: int = 0
+    index_ok: bool = True
+
+    @property
+    def health(self) -> str | None:
+        return None if self.last_node_status is None else self.last_node_status.health
+
+    @property
+    def mode(self) -> str | None:
+        return None if self.last_node_status is None else self.last_node_status.mode
+
+    def healthy(self) -> bool:
+        return bool(self.online) and self.index_ok and self.health not in ("error", "critical")
+
+    def to_dict(self, now: float) -> dict[str, Any]:
+        return {
+            "node_id": self.node_id,
+            "esc_index": self.esc_index,
+            "online": bool(self.online),
+            "heard": self.last_heard is not None,
+            "age_s": None if self.last_heard is None else now - self.last_heard,
+            "last_status": self.last_status,
+            "last_node_status": self.last_node_status,
+            "health": self.health,
+            "mode": self.mode,
+            "offline_events": self.offline_events,
+            "index_ok": self.index_ok,
+            "healthy": self.healthy(),
+        }
+
+
+class ThrusterDriver:
+    """Commands the ESC bank and monitors it. ``await run()`` until ``stop()``."""
+
+    device = "thrusters"
+
+    def __init__(self, port: str, clock: Clock, cfg: ThrusterConfig | None = None, *,
+                 backoff: Backoff | None = None,
+                 transport_factory: Callable[[str, Clock], Any] = CanTransport):
+        self.port = port
+        self.spec = parse_can_port(port)  # a bad port string fails here, not in a retry loop
+        self.clock = clock
+        self.cfg = cfg or ThrusterConfig()
+        self.backoff = backoff or Backoff(self.cfg.reconnect_initial, self.cfg.reconnect_max)
+        self._factory = transport_factory
+        self.state = DriverState.DISCONNECTED
+        self.state_changes: list[tuple[float, str]] = []
+        self.counters = ThrusterCounters()
+        self.reassembler = TransferReassembler(timeout=self.cfg.reassembly_timeout)
+        self.transport: Any = None
+        self.last_error: str | None = None
+        self.last_measurement_t: float | None = None
+        n = len(self.cfg.esc_node_ids)
+        self._setpoints: tuple[float, ...] = (0.0,) * n
+        self._setpoints_t: float | None = None
+        self._tid = 0
+        self._index_of = {nid: k for k, nid in enumerate(self.cfg.esc_node_ids)}
+        self._escs = [EscState(nid, k) for k, nid in enumerate(self.cfg.esc_node_ids)]
+        self._subscribers: list[Callable[[Any], None]] = []
+        self._stop = asyncio.Event()
+        self._session_t0 = 0.0
+
+    # ---- public ------------------------------------------------------------------------------
+
+    @property
+    def n_escs(self) -> int:
+        return len(self._escs)
+
+    def subscribe(self, cb: Callable[[Any], None]) -> None:
+        self._subscribers.append(cb)
+
+    def set_setpoints(self, s: Sequence[float]) -> None:
+        """Normalised thrust per ESC (COLA2 order), clipped to [-1, 1]; NaN commands 0."""
+        vals = [float(x) for x in s]
+        if len(vals) != self.n_escs:
+            raise ValueError(f"expected {self.n_escs} setpoints, got {len(vals)}")
+        self._setpoints = tuple(0.0 if math.isnan(x) else max(-1.0, min(1.0, x)) for x in vals)
+        self._setpoints_t = self.clock.now()
+
+    @property
+    def setpoints(self) -> tuple[float, ...]:
+        return self._setpoints
+
+    def commanded(self) -> tuple[float, ...]:
+        """What the next RawCommand carries (zeros once the setpoints went stale)."""
+        to = self.cfg.setpoint_timeout
+        if to > 0 and (self._setpoints_t is None or self.clock.now() - self._setpoints_t > to):
+            return (0.0,) * self.n_escs
+        return self._setpoints
+
+    def stop(self) -> None:
+        """Ask ``run()`` to send zero setpoints a few times, close the bus and return."""
+        self._stop.set()
+
+    def esc_states(self) -> dict[int, dict[str, Any]]:
+        now = self.clock.now()
+        return {e.esc_index: e.to_dict(now) for e in self._escs}
+
+    def health(self) -> DriverHealth:
+        now = self.clock.now()
+        age = None if self.last_measurement_t is None else now - self.last_measurement_t
+        open_ = self.transport is not None and not getattr(self.transport, "closed", False)
+        healthy = open_ and self.state in (DriverState.STREAMING,) and all(e.healthy() for e in self._escs)
+        st = self.reassembler.stats
+        counters = dict(self.counters.__dict__)
+        counters.update(frames=st.frames, transfers=st.transfers, bad_crc=st.bad_crc)
+        return DriverHealth(device=self.device, port=self.port, state=self.state.value,
+                            healthy=healthy, age_s=age, counters=counters,
+                            framer=st.as_dict(), last_error=self.last_error)
+
+    async def run(self) -> None:
+        """Open the bus, command and monitor; reconnect until ``stop()``."""
+        self.backoff.reset()
+        first = True
+        try:
+            while not self._stop.is_set():
+                if not first:
+                    self.counters.reconnects += 1
+                    if await self._sleep_or_stop(self.backoff.next()):
+                        break
+                first = False
+                self._set_state(DriverState.CONNECTING)
+                try:
+                    tr = await self._open()
+                except (TransportClosed, OSError, asyncio.TimeoutError) as e:
+                    self.counters.connect_failures += 1
+                    self.last_error = f"connect: {e}"
+                    self._set_state(DriverState.DISCONNECTED)
+                    continue
+                self.counters.connects += 1
+                await self._session(tr)
+        finally:
+            await self._close_transport()
+            self._set_state(DriverState.STOPPED)
+
+    # ---- internals ---------------------------------------------------------------------------
+
+    async def _open(self):
+        if self.spec["interface"] == "socketcand":
+            # python-can's client would busy-retry connect() for 10 s on the event loop.
+            host, port = self.spec["host"], self.spec["port"]
+            try:
+                _r, w = await asyncio.wait_for(asyncio.open_connection(host, port), 2.0)
+            except (OSError, asyncio.TimeoutError) as e:
+                raise TransportClosed(f"{self.port}: cannot connect: {e}") from e
+            w.close()
+            try:
+                await w.wait_closed()
+            except OSError:
+                pass
+        tr = self._factory(self.port, self.clock)
+        if asyncio.iscoroutine(tr):
+            tr = await tr
+        return tr
+
+    async def _session(self, tr) -> None:
+        self.transport = tr
+        self.reassembler.reset()
+        self._session_t0 = self.clock.now()
+        self._set_state(DriverState.STREAMING)
+        self.backoff.reset()
+        tx = asyncio.create_task(self._tx_loop(tr), name="thrusters-tx")
+        rx = asyncio.create_task(self._rx_loop(tr), name="thrusters-rx")
+        stopper = asyncio.ensure_future(self._stop.wait())
+        try:
+            done, _ = await asyncio.wait([tx, rx, stopper], return_when=asyncio.FIRST_COMPLETED)
+            for t in (tx, rx):
+                if t in done and not t.cancelled():
+                    exc = t.exception()
+                    self.last_error = f"{type(exc).__name__}: {exc}" if exc else "task ended"
+            if self._stop.is_set():
+                tx.cancel()
+                await _quiet(tx)
+                await self._send_zeros(tr)
+        finally:
+            stopper.cancel()
+            for t in (tx, rx):
+                t.cancel()
+                await _quiet(t)
+            await self._close_transport()
+            if not self._stop.is_set():
+                self._set_state(DriverState.DISCONNECTED)
+
+    async def _send_command(self, tr, setpoints: Sequence[float]) -> None:
+        msg = RawCommand.from_setpoints(setpoints)
+        frames = encode(msg, self.cfg.node_id, self._tid, self.cfg.priority)
+        self._tid = (self._tid + 1) & 0x1F
+        for f in frames:
+            await tr.send(f.can_id, f.data, True)
+            self.counters.command_frames += 1
+            self.counters.bytes_written += len(f.data)
+        self.counters.commands_sent += 1
+
+    async def _send_zeros(self, tr) -> None:
+        period = 1.0 / self.cfg.command_rate
+        zeros = (0.0,) * self.n_escs
+        self._setpoints = zeros
+        for k in range(self.cfg.stop_repeats):
+            if k:
+                await self.clock.sleep(period)
+            try:
+                await self._send_command(tr, zeros)
+            except TransportClosed as e:
+                self.counters.send_failures += 1
+                self.last_error = f"stop: {e}"
+                return
+
+    async def _tx_loop(self, tr) -> None:
+        await self._send_command(tr, self.commanded())
+        async for _k, _t in self.clock.ticker(1.0 / self.cfg.command_rate):
+            self._check_silence(self.clock.now())
+            try:
+                await self._send_command(tr, self.commanded())
+            except TransportClosed:
+                self.counters.send_failures += 1
+                self._set_state(DriverState.DISCONNECTED)  # unhealthy now, not after teardown
+                raise
+
+    async def _rx_loop(self, tr) -> None:
+        while True:
+            try:
+                f = await tr.recv()
+            except TransportClosed:
+                if not self._stop.is_set():
+                    self._set_state(DriverState.DISCONNECTED)
+                raise
+            rx = self.reassembler.feed(CanFrame(f.can_id, f.data, f.is_extended), f.timestamp)
+            if rx is not None:
+                self._on_transfer(rx, f.timestamp)
+
+    def _on_transfer(self, rx: Received, t: float) -> None:
+        k = self._index_of.get(rx.source_node_id)
+        if k is None:
+            self.counters.foreign_transfers += 1
+            return
+        esc = self._escs[k]
+        self._heard(esc, t)
+        m = rx.message
+        if isinstance(m, EscStatus):
+            self.counters.status_received += 1
+            if m.esc_index != esc.esc_index:
+                self.counters.esc_index_mismatches += 1
+                self.last_error = (f"ESC node {esc.node_id} reports esc_index {m.esc_index}, "
+                                   f"configured {esc.esc_index}")
+                esc.index_ok = False
+            else:
+                esc.index_ok = True
+            sample = EscStatusSample(t=t, node_id=esc.node_id, esc_index=m.esc_index, rpm=m.rpm,
+                                     voltage_v=m.voltage, current_a=m.current,
+                                     temperature_k=m.temperature, error_count=m.error_count,
+                                     power_rating_pct=m.power_rating_pct)
+            esc.last_status = sample
+            self.publish(sample)
+        elif isinstance(m, NodeStatus):
+            self.counters.node_status_received += 1
+            sample = NodeStatusSample(t=t, node_id=esc.node_id, uptime_s=m.uptime_sec,
+                                      health=health_name(m.health), mode=mode_name(m.mode),
+                                      vendor_status=m.vendor_specific_status_code)
+            esc.last_node_status = sample
+            self.publish(sample)
+        else:  # a RawCommand from an ESC's node id: someone else commands with that id
+            self.counters.foreign_transfers += 1
+
+    def _heard(self, esc: EscState, t: float) -> None:
+        if esc.online is not True:
+            ref = esc.last_heard if esc.last_heard is not None else self._session_t0
+            esc.online = True
+            self.counters.esc_online_events += 1
+            self.publish(EscOnline(t=t, node_id=esc.node_id, online=True, silent_s=max(0.0, t - ref)))
+        esc.last_heard = t
+        self._update_state()
+
+    def _check_silence(self, now: float) -> None:
+        to = self.cfg.esc_silent_timeout
+        for esc in self._escs:
+            if esc.online is False:
+                continue
+            ref = esc.last_heard if esc.last_heard is not None else self._session_t0
+            if now - ref >= to:
+                esc.online = False
+                esc.offline_events += 1
+                self.counters.esc_offline_events += 1
+                self.last_error = f"ESC node {esc.node_id} (index {esc.esc_index}) silent for {now - ref:.2f} s"
+                self.publish(EscOnline(t=now, node_id=esc.node_id, online=False, silent_s=now - ref))
+        self._update_state()
+
+    def _update_state(self) -> None:
+        if self.state not in (DriverState.STREAMING, DriverState.DEGRADED):
+            return
+        if any(e.online is False for e in self._escs):
+            self._set_state(DriverState.DEGRADED)
+        else:
+            self._set_state(DriverState.STREAMING)
+
+    def publish(self, measurement: Any) -> None:
+        self.counters.measurements += 1
+        self.last_measurement_t = self.clock.now()
+        for cb in self._subscribers:
+            try:
+                cb(measurement)
+            except Exception:  # a consumer bug must not stop the thrusters
+                self.counters.subscriber_errors += 1
+                log.exception("%s: subscriber failed", self.device)
+
+    def _set_state(self, st: DriverState) -> None:
+        if st != self.state:
+            self.state = st
+            self.state_changes.append((self.clock.now(), st.value))
+
+    async def _sleep_or_stop(self, delay: float) -> bool:
+        stop_wait = asyncio.ensure_future(self._stop.wait())
+        try:
+            await asyncio.wait([stop_wait], timeout=delay)
+        finally:
+            stop_wait.cancel()
+        return self._stop.is_set()
+
+    async def _close_transport(self) -> None:
+        tr, self.transport = self.transport, None
+        if tr is not None:
+            try:
+                await tr.close()
+            except Exception:
+                pass
+
+
+async def _quiet(t: asyncio.Future) -> None:
+    try:
+        await t
+    except BaseException:
+        pass
+
+
+__all__ = ["ThrusterConfig", "ThrusterDriver", "ThrusterCounters", "EscState", "PortError"]
