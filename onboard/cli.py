@@ -163,6 +163,132 @@ def emulate(
     raise typer.Exit(rc)
 
 
+scenario_app = typer.Typer(no_args_is_help=True, help="Scenarios on the emulated vehicle.")
+app.add_typer(scenario_app, name="scenario")
+
+
+@app.command("run")
+def run_daemon(
+    config: Path = typer.Option(DEFAULT_VEHICLE, "--config", help="vehicle + runtime config"),
+    emulated: bool = typer.Option(False, "--emulated", help="emulate every device marked emulated (else: "
+                                                             "every device is hardware)"),
+    lockstep: bool = typer.Option(False, "--lockstep", help="virtual time (emulated only)"),
+    duration: Optional[float] = typer.Option(None, help="stop after this many seconds (default: until signalled)"),
+    out: Optional[Path] = typer.Option(None, help="MCAP recording (default: <recording.directory>/run-<time>.mcap)"),
+    no_record: bool = typer.Option(False, "--no-record", help="do not record"),
+    no_zenoh: bool = typer.Option(False, "--no-zenoh", help="run without the zenoh bridge"),
+    controller: Optional[str] = typer.Option(None, help="velocity | cascade | position (default: from config)"),
+    listen: Optional[str] = typer.Option(None, help="zenoh listen endpoint, e.g. tcp/127.0.0.1:7447"),
+    vehicle_id: Optional[str] = typer.Option(None, "--vehicle-id", help="override vehicle.id"),
+) -> None:
+    """The onboard daemon. SIGINT/SIGTERM zero the thrusters, then close the recording."""
+    import dataclasses
+    import logging
+    import time as _time
+
+    from common.clock import run as run_clock
+    from onboard.config import load_config
+    from onboard.daemon import Daemon
+
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    if lockstep and not emulated:
+        raise typer.BadParameter("--lockstep needs --emulated")
+    if controller is not None and controller not in ("velocity", "cascade", "position"):
+        raise typer.BadParameter("--controller must be velocity, cascade or position")
+    try:
+        cfg = load_config(_cfg_path(config))
+    except ConfigError as err:
+        _fail(str(err))
+    rt = cfg.runtime
+    if listen or vehicle_id:
+        z = dataclasses.replace(rt.zenoh, listen=(listen,)) if listen else rt.zenoh
+        rt = dataclasses.replace(rt, zenoh=z)
+        veh = cfg.vehicle
+        if vehicle_id:
+            veh = dataclasses.replace(veh, vehicle=dataclasses.replace(veh.vehicle, id=vehicle_id))
+        cfg = dataclasses.replace(cfg, runtime=rt, vehicle=veh)
+    record = None
+    if not no_record and rt.recording.enabled:
+        record = out or Path(rt.recording.directory) / f"run-{_time.strftime('%Y%m%d-%H%M%S')}.mcap"
+
+    async def main(clock):
+        d = Daemon(cfg, clock, emulated=emulated, record=record, zenoh=not no_zenoh, controller=controller)
+        return await d.run(duration=duration, install_signals=True)
+
+    summary = run_clock(main, lockstep=lockstep)
+    typer.echo(json.dumps({"record": str(record) if record else None, **{k: summary[k] for k in
+                                                                        ("ticks", "overruns", "driver_crashes")},
+                           "safety": summary["safety"]["level"]}))
+
+
+@scenario_app.command("step")
+def scenario_step(
+    dof: str = typer.Option("north", help="north | east | depth | yaw (surge with --controller velocity)"),
+    amplitude: float = typer.Option(1.0, help="m, or rad for yaw (use --amplitude-deg), or m/s"),
+    amplitude_deg: Optional[float] = typer.Option(None, help="yaw step in degrees"),
+    controller: str = typer.Option("cascade", help="velocity | cascade | position"),
+    lockstep: bool = typer.Option(False, "--lockstep"),
+    out: Optional[Path] = typer.Option(None, help="MCAP recording of the run"),
+    plot: Optional[Path] = typer.Option(None, help="Fig. 10-style setpoint vs response PNG"),
+    config: Path = typer.Option(DEFAULT_VEHICLE, "--config"),
+    seed: Optional[int] = typer.Option(None),
+    zenoh: bool = typer.Option(False, "--zenoh", help="also publish over zenoh while running"),
+) -> None:
+    """Control Scenario I: a step on one DoF; the last line is the JSON step metrics."""
+    import math as _math
+
+    from onboard.scenarios import run_step
+
+    if controller not in ("velocity", "cascade", "position"):
+        raise typer.BadParameter("--controller must be velocity, cascade or position")
+    if controller == "velocity" and dof == "north":
+        dof = "surge"
+    if amplitude_deg is not None:
+        amplitude = _math.radians(amplitude_deg)
+    try:
+        res = run_step(_cfg_path(config), dof, amplitude, controller, lockstep=lockstep, out=out, plot=plot,
+                       seed=seed, zenoh=zenoh)
+    except (ConfigError, ValueError) as err:
+        _fail(str(err))
+    typer.echo(json.dumps(res))
+
+
+@app.command()
+def tune(
+    config: Path = typer.Option(DEFAULT_VEHICLE, "--config"),
+    rate: Optional[float] = typer.Option(None, help="control rate, Hz (default: from config)"),
+    as_json: bool = typer.Option(False, "--json"),
+    apply: bool = typer.Option(False, "--apply", help="send the gains to a running daemon over zenoh"),
+    connect: str = typer.Option("tcp/127.0.0.1:7447", help="zenoh endpoint of the daemon (with --apply)"),
+    vehicle_id: Optional[str] = typer.Option(None, "--vehicle-id"),
+) -> None:
+    """Print the default gains derived from the linearised vehicle model (and their predicted
+    step response); --apply sends them to a running daemon."""
+    from onboard.config import load_config
+    from onboard.control.tuning import derive_gains, format_table
+    from vehicle.model import VehicleModel
+
+    try:
+        cfg = load_config(_cfg_path(config))
+    except ConfigError as err:
+        _fail(str(err))
+    r = rate or cfg.runtime.runtime.control_rate
+    g = derive_gains(VehicleModel(cfg.vehicle), r)
+    if as_json:
+        typer.echo(json.dumps({loop: {dof: g.loop(loop)[dof].__dict__ for dof in ("surge", "sway", "heave", "yaw")}
+                               for loop in ("velocity", "pose", "position")}, default=float))
+    else:
+        typer.echo(format_table(g, g.predictions))
+    if apply:
+        import asyncio
+
+        from shore.client import apply_gains
+        vid = vehicle_id or cfg.vehicle.vehicle.id
+        ok = asyncio.run(apply_gains(connect, vid, g))
+        typer.echo(f"applied {ok} gain sets to auv/{vid}")
+        raise typer.Exit(0 if ok else 1)
+
+
 @config_app.command("show")
 def config_show(
     as_json: bool = typer.Option(False, "--json", help="JSON output"),

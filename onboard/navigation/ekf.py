@@ -260,6 +260,7 @@ class Navigator:
         self.P = np.diag(self.cfg.initial_covariance).astype(float)
         self.t: float | None = None            # filter time (set at initialisation)
         self.initialised = False
+        self._pos_std: float | None = None
 
         self._att: _Attitude | None = None
         self._depth_raw: DepthSample | None = None     # latest, for initialisation
@@ -349,6 +350,8 @@ class Navigator:
         """Set the horizontal position (e.g. from a surface GPS fix or a known start point);
         ``std`` (m) replaces its covariance (default: keep it), cross terms are cleared."""
         self.x[0], self.x[1] = float(north), float(east)
+        if not self.initialised:
+            self._pos_std = std
         if std is not None:
             for i in (0, 1):
                 self.P[i, :] = 0.0
@@ -435,10 +438,15 @@ class Navigator:
             return
         t = max(float(t), self._att.t, float(self._depth_raw.t), self._dvl_vel[0])
         R = self._attitude_at(t)
+        ne = self.x[0:2].copy()  # a start position given before initialisation is kept
         self.x[:] = 0.0
+        self.x[0:2] = ne
         self.x[2] = float(self._depth_raw.depth_m) - float((R @ self.r_depth)[2])
         self.x[3:6] = self._dvl_vel[1]
-        self.P = np.diag(self.cfg.initial_covariance).astype(float)
+        P0 = np.diag(self.cfg.initial_covariance).astype(float)
+        if self._pos_std is not None:
+            P0[0, 0] = P0[1, 1] = self._pos_std ** 2
+        self.P = P0
         self.t = t
         self._t_depth = float(self._depth_raw.t)
         self._t_dvl = self._dvl_vel[0]
