@@ -12,10 +12,9 @@ import json
 from pathlib import Path
 from typing import Any
 
-import msgspec
 from mcap.writer import CompressionType, Writer
 
-_enc = msgspec.json.Encoder()
+from common.jsonenc import encoder as _enc
 
 
 class McapRecorder:

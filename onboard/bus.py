@@ -27,7 +27,7 @@ import msgspec
 from common.tomlconf import q
 
 log = logging.getLogger(__name__)
-_enc = msgspec.json.Encoder()
+from common.jsonenc import encoder as _enc
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -102,6 +102,8 @@ class DaemonStats:
     driver_crashes: dict[str, int] = field(default_factory=dict)
     commands: int = 0
     commands_rejected: int = 0
+    publish_errors: int = 0
+    tick_errors: int = 0
 
 
 class Daemon:
@@ -252,6 +254,15 @@ class Daemon:
     # ---- publishing ----------------------------------------------------------------------
 
     def publish(self, suffix: str, payload: dict) -> None:
+        """Publish and record; a failure here is counted and logged, never raised into control."""
+        try:
+            self._publish(suffix, payload)
+        except Exception as e:
+            self.stats.publish_errors += 1
+            if self.stats.publish_errors <= 3:
+                log.exception("publishing %s failed (%s)", suffix, e)
+
+    def _publish(self, suffix: str, payload: dict) -> None:
         seq = self._seq.get(suffix, 0)
         self._seq[suffix] = seq + 1
         msg = {"t_pub": self.clock.now(), "seq": seq, **payload}
@@ -429,7 +440,9 @@ class Daemon:
             try:
                 self.control_tick(t)
             except Exception:
-                log.exception("control tick failed")
+                self.stats.tick_errors += 1
+                if self.stats.tick_errors <= 3:
+                    log.exception("control tick failed: thrusters to zero")
                 self._apply_zero_now()
             self.stats.overruns = tk.stats.overruns
 
@@ -509,6 +522,7 @@ class Daemon:
     def summary(self) -> dict:
         nav = self.last_nav
         out: dict[str, Any] = {"ticks": self.stats.ticks, "overruns": self.stats.overruns,
+                               "tick_errors": self.stats.tick_errors, "publish_errors": self.stats.publish_errors,
                                "driver_crashes": self.stats.driver_crashes,
                                "safety": self.safety.state(), "mission": self.mission.state(),
                                "health": {n: d.health().to_dict() for n, d in self.drivers.items()}}

@@ -8,9 +8,8 @@ import itertools
 import json
 import time
 
-import msgspec
 
-_enc = msgspec.json.Encoder()
+from common.jsonenc import encoder as _enc
 # sequence numbers increase across processes too (the vehicle rejects seq <= the last it saw)
 _seq = itertools.count(int(time.time() * 1000))
 
