@@ -31,7 +31,9 @@ class Clock(ABC):
         """Seconds on this clock's time base (monotonic; virtual in lockstep)."""
 
     @abstractmethod
-    async def sleep_until(self, t: float) -> None: ...
+    async def sleep_until(self, t: float, precise: bool = False) -> None:
+        """Sleep until ``t``. ``precise`` (real time): spin through the last millisecond rather
+        than trust the loop's timer granularity (costs CPU: for the control loop only)."""
 
     async def sleep(self, dt: float) -> None:
         await self.sleep_until(self.now() + dt)
@@ -40,8 +42,8 @@ class Clock(ABC):
     @abstractmethod
     def lockstep(self) -> bool: ...
 
-    def ticker(self, period: float, start: float | None = None) -> "Ticker":
-        return Ticker(self, period, start)
+    def ticker(self, period: float, start: float | None = None, precise: bool = False) -> "Ticker":
+        return Ticker(self, period, start, precise)
 
 
 @dataclass
@@ -54,10 +56,10 @@ class TickStats:
 class Ticker:
     """``async for k, deadline in clock.ticker(0.01): ...`` on absolute deadlines."""
 
-    def __init__(self, clock: Clock, period: float, start: float | None = None):
+    def __init__(self, clock: Clock, period: float, start: float | None = None, precise: bool = False):
         if period <= 0:
             raise ValueError("period must be > 0")
-        self.clock, self.period = clock, period
+        self.clock, self.period, self.precise = clock, period, precise
         self.t0 = clock.now() if start is None else start
         self.k = 0
         self.stats = TickStats()
@@ -74,7 +76,7 @@ class Ticker:
             self.k += missed
             self.stats.overruns += missed
             deadline = self.t0 + self.k * self.period
-        await self.clock.sleep_until(deadline)
+        await self.clock.sleep_until(deadline, self.precise)
         late = self.clock.now() - deadline
         if late > self.stats.max_late:
             self.stats.max_late = late
@@ -88,14 +90,16 @@ class RealClock(Clock):
     def now(self) -> float:
         return time.perf_counter()
 
-    async def sleep_until(self, t: float) -> None:
+    async def sleep_until(self, t: float, precise: bool = False) -> None:
         while True:
             rem = t - time.perf_counter()
             if rem <= 0:
                 return
+            if not precise:
+                await asyncio.sleep(rem)  # may wake up to ~1 ms late; the loop re-checks
             # epoll timeouts are whole milliseconds; sleep short of the deadline, then yield
             # until it passes, so ticks are neither early nor a millisecond late.
-            if rem > 0.0015:
+            elif rem > 0.0015:
                 await asyncio.sleep(rem - 0.001)
             else:
                 await asyncio.sleep(0)
@@ -105,6 +109,7 @@ class _LockstepSelector(selectors.DefaultSelector):  # type: ignore[misc,valid-t
     def __init__(self) -> None:
         super().__init__()
         self.vtime = 0.0
+        self.next_deadline = None  # set by the loop: when of its earliest timer
 
     def select(self, timeout: float | None = None):  # type: ignore[override]
         if timeout is None:
@@ -112,7 +117,10 @@ class _LockstepSelector(selectors.DefaultSelector):  # type: ignore[misc,valid-t
             return super().select(None)
         events = super().select(0)
         if not events and timeout > 0:
-            self.vtime += timeout
+            # Jump exactly onto the earliest deadline (adding up timeouts drifts in the last bits,
+            # so a tick at 8.0 would run at 7.999999999999851).
+            nd = self.next_deadline() if self.next_deadline else None
+            self.vtime = nd if nd is not None and nd > self.vtime else self.vtime + timeout
         return events
 
 
@@ -124,6 +132,16 @@ class LockstepEventLoop(asyncio.SelectorEventLoop):
         self._lsel.vtime = start
         super().__init__(self._lsel)
         self._clock_resolution = 1e-9
+        # asyncio keeps its timers in a heap, ``_scheduled`` (CPython implementation detail,
+        # stable since 3.4); cancelled handles stay in it, so skip those.
+        self._lsel.next_deadline = self._earliest_timer
+
+    def _earliest_timer(self) -> float | None:
+        sched = self._scheduled  # type: ignore[attr-defined]
+        live = [h.when() for h in sched[:8] if not h.cancelled()] if sched else []
+        if sched and not live:
+            live = [h.when() for h in sched if not h.cancelled()]
+        return min(live) if live else None
 
     def time(self) -> float:  # noqa: D401 - asyncio API
         return self._lsel.vtime
@@ -138,12 +156,22 @@ class LockstepClock(Clock):
     def now(self) -> float:
         return self.loop.time()
 
-    async def sleep_until(self, t: float) -> None:
-        dt = t - self.loop.time()
-        if dt > 0:
-            await asyncio.sleep(dt)
-        else:
+    async def sleep_until(self, t: float, precise: bool = False) -> None:
+        if t <= self.loop.time():
             await asyncio.sleep(0)
+            return
+        # call_at on the absolute time: a delay (t - now) re-added to now loses the last bits
+        fut = self.loop.create_future()
+        h = self.loop.call_at(t, _wake, fut)
+        try:
+            await fut
+        finally:
+            h.cancel()
+
+
+def _wake(fut: asyncio.Future) -> None:
+    if not fut.done():
+        fut.set_result(None)
 
 
 def new_lockstep_loop(start: float = 0.0) -> tuple[LockstepEventLoop, LockstepClock]:

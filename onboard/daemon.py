@@ -32,6 +32,7 @@ import numpy as np
 from common.clock import Clock
 from common.mcaplog import McapRecorder
 from common.tomlconf import from_dict
+from drivers.base import DriverState
 from onboard.arbiter import AXES, Arbiter, Decision, Kind, Priority, Request
 from onboard.config import DaemonConfig
 from onboard.devices import DEVICES
@@ -152,6 +153,7 @@ class Daemon:
         self.tick_log: list[dict] = []
         self._tasks: list[asyncio.Task] = []
         self._stop = asyncio.Event()
+        self.ready = asyncio.Event()  # set once drivers and the control loop are running
         self._seq: dict[str, int] = {}
         self._last_cmd_seq: dict[str, int] = {}
         self._channels: dict[str, int] = {}
@@ -349,11 +351,9 @@ class Daemon:
         if self.thrusters is not None:
             self.thrusters.set_setpoints(self.setpoints)
 
-    def _esc_faults(self) -> tuple[str, ...]:
-        if self.thrusters is None:
-            return ()
+    def _esc_faults(self, esc: dict) -> tuple[str, ...]:
         out = []
-        for idx, st in self.thrusters.esc_states().items():
+        for idx, st in esc.items():
             if not st.get("online", True):
                 out.append(f"esc {idx} offline")
             elif st.get("health") not in (None, "OK", "ok"):
@@ -365,11 +365,15 @@ class Daemon:
     def control_tick(self, t: float) -> None:
         nav = self.navigator.state(t)
         self.last_nav = nav
-        faults = self._esc_faults()
+        esc = self.thrusters.esc_states() if self.thrusters is not None else {}
+        faults = self._esc_faults(esc)
         if self.armed_at is None and ((nav.valid and not faults) or t - self.started_at >= self.STARTUP_GRACE):
             self.armed_at = t
         armed = self.armed_at is not None
-        unhealthy = tuple(n for n, d in self.drivers.items() if n != "thrusters" and not d.health().healthy)
+        # the serial drivers are healthy exactly when streaming (DriverHealth.healthy); the state
+        # is read directly, the full health record is built at the health rate only
+        unhealthy = tuple(n for n, d in self.drivers.items()
+                          if d is not self.thrusters and d.state != DriverState.STREAMING)
         hb_age = None if self.heartbeat_t is None else t - self.heartbeat_t
         events = self.safety.evaluate(SafetyInputs(
             t=t, nav_valid=nav.valid or not armed, depth_m=nav.down if nav.initialised else None,
@@ -393,7 +397,7 @@ class Daemon:
             sp = np.zeros(self.model.n_thrusters)
         else:
             tau, diag = self.controller.compute(t, d, nav)
-            failed = self._failed_thrusters()
+            failed = tuple(sorted(i for i, st in esc.items() if not st.get("online", True)))
             alloc = self.allocator.allocate(tau) if not failed else self._allocator_without(failed).allocate(tau)
             sp = alloc.setpoints
         self.tau = tau
@@ -404,11 +408,6 @@ class Daemon:
         self._publish_tick(t, nav, d, tau, diag)
         for cb in self.on_tick:
             cb(self, t)
-
-    def _failed_thrusters(self) -> tuple[int, ...]:
-        if self.thrusters is None:
-            return ()
-        return tuple(sorted(i for i, st in self.thrusters.esc_states().items() if not st.get("online", True)))
 
     def _allocator_without(self, failed: tuple[int, ...]) -> Allocator:
         a = self._alloc_cache.get(failed)
@@ -424,7 +423,9 @@ class Daemon:
         self.publish("thrusters/setpoints", {"t": t, "setpoints": self.setpoints.tolist(),
                                              "names": list(self.model.thruster_names)})
         self.publish("arbiter/state", d.to_json())
-        if self.sim is not None and self.cfg.runtime.runtime.truth_rate > 0:
+        tr = self.cfg.runtime.runtime.truth_rate
+        every = max(1, round(self.rate / tr)) if tr > 0 else 0
+        if self.sim is not None and every and self.stats.ticks % every == 0:
             self.sim.advance_to(t)
             x = self.sim.x.copy()
             self.truth_log.append((t, x))
@@ -433,7 +434,7 @@ class Daemon:
                                                     self.sim.setpoints))
 
     async def _control_loop(self) -> None:
-        tk = self.clock.ticker(self.period)
+        tk = self.clock.ticker(self.period, precise=True)
         async for _k, t in tk:
             if self._stop.is_set():
                 return
@@ -485,6 +486,7 @@ class Daemon:
         self.mission.start(self.started_at)
         self._spawn(self._control_loop(), "control")
         self._spawn(self._health_loop(), "health")
+        self.ready.set()
         if install_signals:
             loop = asyncio.get_running_loop()
             for sig in (signal.SIGINT, signal.SIGTERM):

@@ -167,6 +167,7 @@ class ThrusterDriver:
         self.last_error: str | None = None
         self.last_measurement_t: float | None = None
         n = len(self.cfg.esc_node_ids)
+        self._kick = asyncio.Event()  # set_setpoints -> send now
         self._setpoints: tuple[float, ...] = (0.0,) * n
         self._setpoints_t: float | None = None
         self._tid = 0
@@ -190,8 +191,12 @@ class ThrusterDriver:
         vals = [float(x) for x in s]
         if len(vals) != self.n_escs:
             raise ValueError(f"expected {self.n_escs} setpoints, got {len(vals)}")
-        self._setpoints = tuple(0.0 if math.isnan(x) else max(-1.0, min(1.0, x)) for x in vals)
+        new = tuple(0.0 if math.isnan(x) else max(-1.0, min(1.0, x)) for x in vals)
+        changed = new != self._setpoints
+        self._setpoints = new
         self._setpoints_t = self.clock.now()
+        if changed:
+            self._kick.set()  # send now: a RawCommand should not wait for the keep-alive tick
 
     @property
     def setpoints(self) -> tuple[float, ...]:
@@ -322,15 +327,30 @@ class ThrusterDriver:
                 return
 
     async def _tx_loop(self, tr) -> None:
+        """Send on every change of the setpoints (the control tick), and at least every
+        1/command_rate as a keep-alive, so the ESCs' command timeout never trips while we run."""
+        period = 1.0 / self.cfg.command_rate
+        self._kick.clear()  # this first command carries the latest setpoints already
         await self._send_command(tr, self.commanded())
-        async for _k, _t in self.clock.ticker(1.0 / self.cfg.command_rate):
-            self._check_silence(self.clock.now())
+        last = self.clock.now()
+        while True:
+            remaining = last + period - self.clock.now()
+            if remaining > 0 and not self._kick.is_set():
+                try:
+                    async with asyncio.timeout(remaining):
+                        await self._kick.wait()
+                except TimeoutError:
+                    pass
+            self._kick.clear()
+            now = self.clock.now()
+            self._check_silence(now)
             try:
                 await self._send_command(tr, self.commanded())
             except TransportClosed:
                 self.counters.send_failures += 1
                 self._set_state(DriverState.DISCONNECTED)  # unhealthy now, not after teardown
                 raise
+            last = now
 
     async def _rx_loop(self, tr) -> None:
         while True:

@@ -14,7 +14,8 @@ port string                                  python-can interface
 The virtual bus has no file descriptor, and python-can's Notifier would read it from a thread,
 which makes lockstep runs nondeterministic. So virtual buses are read on the event loop:
 every send through one of our transports wakes the other local transports on that channel,
-and a slow poll (5 ms) picks up frames put on the bus by anyone else (the socketcand bridge).
+and a slow poll (100 ms) picks up frames put on the bus by anything that is not one of our
+transports.
 Other interfaces are read by a python-can Notifier into the loop.
 """
 
@@ -57,7 +58,8 @@ _VIRTUAL_PEERS: dict[str, "weakref.WeakSet[CanTransport]"] = {}
 
 
 class CanTransport:
-    POLL = 0.005
+    # Our own senders wake their peers; the poll only catches frames from anyone else.
+    POLL = 0.1
 
     def __init__(self, url: str, clock=None):
         self.url = url

@@ -211,7 +211,9 @@ def test_lockstep_frame_loss_is_seeded_and_survived():
     def scenario():
         async def main(clock):
             port = f"virtual:{channel()}"
-            bank = EscBank(None, clock, np.random.default_rng(7), EscBankConfig(frame_loss=0.15))
+            # 8 % per frame: a two-frame RawCommand is lost ~15 % of the time; five in a row (the
+            # 0.1 s ESC timeout at 50 Hz) would make the final-value check a matter of the draw
+            bank = EscBank(None, clock, np.random.default_rng(7), EscBankConfig(frame_loss=0.08))
             bank_task = asyncio.create_task(bank.run(port))
             drv = ThrusterDriver(port, clock, ThrusterConfig(command_rate=50.0))
             events: list = []
