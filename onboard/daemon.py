@@ -159,6 +159,8 @@ class Daemon:
         self._channels: dict[str, int] = {}
         self.on_tick: list[Callable[["Daemon", float], None]] = []
         self.measurement_hooks: list[Callable[[str, Any], None]] = []
+        self._local_subs: dict[str, list[Callable[[dict], None]]] = {}
+        self.components: list[Any] = []  # objects with start(daemon); started before control
         self._alloc_cache: dict[tuple[int, ...], Allocator] = {}
 
     # ---- construction --------------------------------------------------------------------
@@ -264,10 +266,23 @@ class Daemon:
             if self.stats.publish_errors <= 3:
                 log.exception("publishing %s failed (%s)", suffix, e)
 
+    def subscribe_topic(self, suffix: str, cb: Callable[[dict], None], remote: bool = False) -> None:
+        """Components (perception, guidance) talk through topics only. In one process a
+        message is delivered on the event loop (deterministic in lockstep); with ``remote``
+        (the roles in separate processes) it comes over zenoh instead."""
+        if remote:
+            if self.bus is None:
+                raise RuntimeError("remote topics need zenoh")
+            self.bus.subscribe(suffix, dict, cb)  # dict: any JSON object
+        else:
+            self._local_subs.setdefault(suffix, []).append(cb)
+
     def _publish(self, suffix: str, payload: dict) -> None:
         seq = self._seq.get(suffix, 0)
         self._seq[suffix] = seq + 1
         msg = {"t_pub": self.clock.now(), "seq": seq, **payload}
+        for cb in self._local_subs.get(suffix, ()):
+            asyncio.get_running_loop().call_soon(cb, msg)
         if self.bus is not None:
             self.bus.publish(suffix, msg, record=False)
         if self.recorder is not None:
@@ -483,6 +498,8 @@ class Daemon:
         # has no absolute position sensor underwater.
         self.navigator.reset_position(self.env.start.north, self.env.start.east, std=0.1)
         self.started_at = self.clock.now()
+        for comp in self.components:
+            comp.start(self)
         self.mission.start(self.started_at)
         self._spawn(self._control_loop(), "control")
         self._spawn(self._health_loop(), "health")
