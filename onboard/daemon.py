@@ -48,40 +48,43 @@ log = logging.getLogger(__name__)
 # --------------------------------------------------------------------------- incoming commands
 
 
-class JoystickCmd(msgspec.Struct, forbid_unknown_fields=True):
+class JoystickCmd(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
     """Body-velocity request (m/s, rad/s); zero axes are released to lower priorities."""
     seq: int
     t: float
+    source: str = "shore"
     surge: float = 0.0
     sway: float = 0.0
     heave: float = 0.0
     yaw: float = 0.0
 
 
-class SimpleCmd(msgspec.Struct, forbid_unknown_fields=True):
+class SimpleCmd(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
     seq: int = 0
     t: float = 0.0
     source: str = "shore"
 
 
-class HeartbeatCmd(msgspec.Struct, forbid_unknown_fields=True):
+class HeartbeatCmd(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
     seq: int
     t: float
     source: str = "shore"
 
 
-class SetpointCmd(msgspec.Struct, forbid_unknown_fields=True):
+class SetpointCmd(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
     """Manual test source: a pose, velocity or wrench request for some axes."""
     seq: int
     t: float
+    source: str = "shore"
     kind: str
     axes: dict[str, float]
     ttl: float = 1.0
 
 
-class GainsCmd(msgspec.Struct, forbid_unknown_fields=True):
+class GainsCmd(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
     seq: int
     t: float
+    source: str = "shore"
     loop: str                  # "velocity" | "pose" | "position"
     dof: str                   # "surge" | "sway" | "heave" | "yaw"
     kp: float | None = None
@@ -155,7 +158,7 @@ class Daemon:
         self._stop = asyncio.Event()
         self.ready = asyncio.Event()  # set once drivers and the control loop are running
         self._seq: dict[str, int] = {}
-        self._last_cmd_seq: dict[str, int] = {}
+        self._last_cmd_seq: dict[tuple[str, str], int] = {}
         self._channels: dict[str, int] = {}
         self.on_tick: list[Callable[["Daemon", float], None]] = []
         self.measurement_hooks: list[Callable[[str, Any], None]] = []
@@ -299,14 +302,17 @@ class Daemon:
 
     # ---- commands ------------------------------------------------------------------------
 
-    def _fresh(self, kind: str, seq: int) -> None:
-        last = self._last_cmd_seq.get(kind)
+    def _fresh(self, kind: str, seq: int, source: str = "shore") -> None:
+        """Sequence numbers must increase per command and per source; an equal or lower one
+        is a replay (or a stale message) and is rejected."""
+        key = (kind, source)
+        last = self._last_cmd_seq.get(key)
         if last is not None and seq <= last:
-            raise ValueError(f"stale or replayed {kind} command (seq {seq} <= {last})")
-        self._last_cmd_seq[kind] = seq
+            raise ValueError(f"stale or replayed {kind} command from {source} (seq {seq} <= {last})")
+        self._last_cmd_seq[key] = seq
 
     def _on_joystick(self, m: JoystickCmd) -> None:
-        self._fresh("joystick", m.seq)
+        self._fresh("joystick", m.seq, m.source)
         t = self.clock.now()
         axes = {a: v for a, v in (("surge", m.surge), ("sway", m.sway), ("heave", m.heave), ("yaw", m.yaw))
                 if abs(v) > JOY_DEADBAND[a] and math.isfinite(v)}
@@ -355,7 +361,7 @@ class Daemon:
 
     def _seq_checked(self, name, fn):
         async def run(m):
-            self._fresh(name, m.seq)
+            self._fresh(name, m.seq, m.source)
             return await fn(m)
         return run
 
@@ -522,6 +528,8 @@ class Daemon:
     async def shutdown(self) -> None:
         # thrusters to zero first: RawCommand zeros go out before anything is torn down
         self._apply_zero_now()
+        self.publish("thrusters/setpoints", {"t": self.clock.now(), "setpoints": self.setpoints.tolist(),
+                                             "names": list(self.model.thruster_names), "shutdown": True})
         if self.thrusters is not None:
             self.thrusters.stop()
         for name, drv in self.drivers.items():

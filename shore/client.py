@@ -4,14 +4,14 @@ the vehicle's acknowledgement. Speaks zenoh only; imports nothing of the onboard
 from __future__ import annotations
 
 import asyncio
-import itertools
 import json
 import time
 
 
 from common.jsonenc import encoder as _enc
-# sequence numbers increase across processes too (the vehicle rejects seq <= the last it saw)
-_seq = itertools.count(int(time.time() * 1000))
+# The vehicle rejects a command whose seq is not above the last one it accepted from this
+# source: derive seq from the wall clock (microseconds) so it keeps increasing across restarts.
+_last_seq = 0
 
 
 def session(connect: str, mode: str = "client"):
@@ -24,8 +24,10 @@ def session(connect: str, mode: str = "client"):
     return zenoh.open(zenoh.Config.from_json5(json.dumps(cfg)))
 
 
-def stamp(payload: dict) -> dict:
-    return {"seq": next(_seq), "t": time.time(), **payload}
+def stamp(payload: dict, source: str | None = None) -> dict:
+    global _last_seq
+    _last_seq = max(_last_seq + 1, time.time_ns() // 1000)
+    return {"seq": _last_seq, "t": time.time(), "source": source or "shore", **payload}
 
 
 def command_sync(sess, key: str, payload: dict, timeout: float = 3.0) -> list[dict]:
