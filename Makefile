@@ -17,7 +17,7 @@ $(STAMP): pyproject.toml
 venv: $(STAMP)
 
 mission: $(STAMP)
-	$(BIN)/auv sim --duration 60 --setpoints -0.5,-0.5,0.2,0.2,0 --lockstep --json --out runs/sim.mcap
+	$(BIN)/auv scenario step --dof north --amplitude 1 --controller cascade --lockstep --out runs/step.mcap --plot runs/step.png
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -q
