@@ -253,6 +253,29 @@ def scenario_step(
     typer.echo(json.dumps(res))
 
 
+@scenario_app.command("wall-follow")
+def scenario_wall_follow(
+    lockstep: bool = typer.Option(False, "--lockstep", help="virtual time, as fast as possible, reproducible"),
+    out: Optional[Path] = typer.Option(None, help="MCAP recording of the run"),
+    plot: Optional[Path] = typer.Option(None, help="directory for the Fig. 5, 11 and 12 PNGs"),
+    seed: Optional[int] = typer.Option(None, help="random seed (default: from the config)"),
+    config: Path = typer.Option(DEFAULT_VEHICLE, "--config", help="vehicle + runtime config (its perception and guidance tables)"),
+    duration: float = typer.Option(150.0, help="longest run, simulated seconds"),
+) -> None:
+    """Control Scenario II: sonar wall detection -> two waypoints -> path following (position PID,
+    yaw aligned first, sphere of acceptance); the last line is the JSON summary."""
+    from onboard.wallfollow import run_wall_follow
+
+    if not 10.0 <= duration <= 3600.0:
+        raise typer.BadParameter("--duration must be in [10, 3600] s")
+    try:
+        res = run_wall_follow(_cfg_path(config), lockstep=lockstep, out=out, plot_dir=plot, seed=seed,
+                              duration=duration)
+    except (ConfigError, ValueError) as err:
+        _fail(str(err))
+    typer.echo(json.dumps(res))
+
+
 @app.command()
 def tune(
     config: Path = typer.Option(DEFAULT_VEHICLE, "--config"),
@@ -322,6 +345,179 @@ def config_show(
         from rich.console import Console
         from rich.pretty import Pretty
         Console().print(Pretty(doc))
+
+
+# --------------------------------------------------------------------------- shore tools
+
+
+_DEFAULT_CONNECT = "tcp/127.0.0.1:7447"
+
+
+@app.command()
+def monitor(
+    connect: Optional[list[str]] = typer.Option(None, "--connect", help="zenoh endpoint (repeat for several "
+                                                                        "vehicles; default tcp/127.0.0.1:7447)"),
+    vehicle: Optional[str] = typer.Option(None, "--vehicle", help="only this vehicle id (default: all)"),
+    once: bool = typer.Option(False, "--once", help="collect for --wait seconds, print one snapshot, exit"),
+    as_json: bool = typer.Option(False, "--json", help="with --once: JSON output"),
+    wait: float = typer.Option(2.0, "--wait", help="seconds to collect with --once"),
+    window: float = typer.Option(2.0, "--window", help="sliding window for message rates, s"),
+) -> None:
+    """Live dashboard of every vehicle on the zenoh network (exit 1 with --once if none was seen)."""
+    from shore.monitor import main as run_monitor
+
+    if wait < 0 or window <= 0:
+        raise typer.BadParameter("--wait must be >= 0 and --window > 0")
+    try:
+        rc = run_monitor(list(connect or [_DEFAULT_CONNECT]), vehicle, once=once, as_json=as_json, wait=wait,
+                         window=window)
+    except Exception as err:  # zenoh errors: bad endpoint
+        _fail(f"monitor: {err}")
+    raise typer.Exit(rc)
+
+
+@app.command()
+def joystick(
+    connect: str = typer.Option(_DEFAULT_CONNECT, "--connect", help="zenoh endpoint of the vehicle"),
+    vehicle: str = typer.Option("g500", "--vehicle", help="vehicle id"),
+    stop: bool = typer.Option(False, "--stop", help="send one stop command and exit (0 if acknowledged)"),
+    resume: bool = typer.Option(False, "--resume", help="send one resume command and exit (0 if acknowledged)"),
+    rate: float = typer.Option(10.0, "--rate", help="joystick command rate, Hz"),
+    max_surge: float = typer.Option(0.3, "--max-surge", help="m/s"),
+    max_sway: float = typer.Option(0.2, "--max-sway", help="m/s"),
+    max_heave: float = typer.Option(0.2, "--max-heave", help="m/s"),
+    max_yaw: float = typer.Option(0.3, "--max-yaw", help="rad/s"),
+    gamepad: bool = typer.Option(False, "--gamepad", help="use a gamepad (needs pygame, not a dependency)"),
+    timeout: float = typer.Option(3.0, "--timeout", help="seconds to wait for an acknowledgement"),
+) -> None:
+    """Keyboard (or gamepad) teleoperation: w/s surge, a/d yaw, r/f heave, q/e sway, space stop,
+    enter resume, x quit. --stop / --resume send one command and print the acknowledgement."""
+    from shore import joystick as js
+
+    if stop and resume:
+        raise typer.BadParameter("give --stop or --resume, not both")
+    if not 0 < rate <= 100:
+        raise typer.BadParameter("--rate must be in (0, 100] Hz")
+    if stop or resume:
+        try:
+            rc = js.one_command(connect, vehicle, "stop" if stop else "resume", timeout=timeout)
+        except Exception as err:
+            _fail(f"joystick: {err}", 1)
+        raise typer.Exit(rc)
+    limits = {"surge": max_surge, "sway": max_sway, "heave": max_heave, "yaw": max_yaw}
+    raise typer.Exit(js.interactive(connect, vehicle, rate, limits, gamepad=gamepad))
+
+
+@app.command()
+def replay(
+    path: Path = typer.Argument(..., help="MCAP recording"),
+    speed: float = typer.Option(1.0, "--speed", help="pace factor (0 = as fast as possible)"),
+    connect: Optional[list[str]] = typer.Option(None, "--connect", help="zenoh endpoint to connect to"),
+    listen: Optional[list[str]] = typer.Option(None, "--listen", help="zenoh endpoint to listen on"),
+    vehicle_id: Optional[str] = typer.Option(None, "--vehicle-id", help="republish under this vehicle id"),
+    wait_subscriber: float = typer.Option(5.0, "--wait-subscriber",
+                                          help="wait up to this many seconds for a subscriber before starting"),
+    loop: bool = typer.Option(False, "--loop", help="repeat until interrupted"),
+) -> None:
+    """Republish a recording on its topics at the recorded pace (so `auv monitor` works on it)."""
+    from shore.replay import replay as run_replay
+
+    if not path.exists():
+        _fail(f"{path}: no such file")
+    if speed < 0:
+        raise typer.BadParameter("--speed must be >= 0")
+    if not connect and not listen:
+        listen = ["tcp/127.0.0.1:7447"]
+    try:
+        st = run_replay(path, speed=speed, connect=list(connect or []), listen=list(listen or []),
+                        vehicle_id=vehicle_id, wait_subscriber=wait_subscriber, loop=loop)
+    except KeyboardInterrupt:
+        raise typer.Exit(130)
+    typer.echo(json.dumps(st))
+
+
+@app.command()
+def plot(
+    path: Path = typer.Argument(..., help="MCAP recording"),
+    out: Path = typer.Option(Path("plots"), "--out", help="output directory"),
+    tank: Optional[Path] = typer.Option(DEFAULT_TANK, "--tank", help="environment config with the tank walls"),
+) -> None:
+    """PNG figures from a log: reference vs response per DoF, trajectories, sonar scans."""
+    from shore.plots import plot_all
+
+    if not path.exists():
+        _fail(f"{path}: no such file")
+    tank_path = _cfg_path(tank) if tank is not None else None
+    files = plot_all(path, out, tank=tank_path if tank_path is not None and tank_path.exists() else None)
+    for f in files:
+        typer.echo(str(f))
+    if not files:
+        _fail("nothing to plot in this recording", 1)
+
+
+@app.command()
+def verify(
+    a: Path = typer.Argument(..., help="first recording (e.g. simulation)"),
+    b: Path = typer.Argument(..., help="second recording (e.g. the field run; settling relative to it)"),
+    source: str = typer.Option("nav", "--source", help="nav | truth"),
+    overshoot_pp: float = typer.Option(2.0, "--overshoot-pp", help="max overshoot difference, percentage points"),
+    settling_rel: float = typer.Option(0.1, "--settling-rel", help="max relative settling-time difference"),
+    plot_png: Optional[Path] = typer.Option(None, "--plot", help="overlay PNG"),
+    as_json: bool = typer.Option(False, "--json", help="print the report as JSON"),
+) -> None:
+    """Compare two step-scenario recordings DoF by DoF (PASS / FLAG); exit code is always 0."""
+    from shore.verify import Thresholds, format_table, plot as vplot, verify as run_verify
+
+    if source not in ("nav", "truth"):
+        raise typer.BadParameter("--source must be nav or truth")
+    for p in (a, b):
+        if not p.exists():
+            _fail(f"{p}: no such file")
+    try:
+        rep = run_verify(a, b, thresholds=Thresholds(overshoot_pp=overshoot_pp, settling_rel=settling_rel),
+                         source=source)
+    except ValueError as err:
+        _fail(str(err))
+    if as_json:
+        typer.echo(json.dumps(rep.to_json(), default=float))
+    else:
+        typer.echo(format_table(rep))
+    if plot_png is not None:
+        typer.echo(f"plot: {vplot(rep, plot_png)}", err=as_json)
+
+
+@app.command()
+def identify(
+    paths: list[Path] = typer.Argument(..., help="MCAP recording(s)"),
+    out: Optional[Path] = typer.Option(None, "--out", help="write an identified vehicle config (TOML)"),
+    source: str = typer.Option("nav", "--source", help="nav | truth"),
+    as_json: bool = typer.Option(False, "--json", help="print the result as JSON"),
+    vehicle: Path = typer.Option(DEFAULT_VEHICLE, "--vehicle", help="base vehicle config"),
+) -> None:
+    """Estimate added mass, damping (and buoyancy) per DoF with their confidence intervals."""
+    from shore.identify import format_result, identify as run_identify, write_config
+
+    if source not in ("nav", "truth"):
+        raise typer.BadParameter("--source must be nav or truth")
+    for p in paths:
+        if not p.exists():
+            _fail(f"{p}: no such file")
+    base = _cfg_path(vehicle)
+    try:
+        res = run_identify(paths, source=source, vehicle=base)
+    except (ValueError, ConfigError) as err:
+        _fail(str(err))
+    if as_json:
+        typer.echo(json.dumps(res.to_json(), default=float))
+    else:
+        typer.echo(format_result(res))
+        for n in res.notes:
+            typer.echo(f"note: {n}")
+    if out is not None:
+        try:
+            typer.echo(f"wrote {write_config(res, base, out)}", err=as_json)
+        except (ValueError, ConfigError) as err:
+            _fail(f"identified values rejected: {err}")
 
 
 def main() -> None:
