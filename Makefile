@@ -17,7 +17,7 @@ $(STAMP): pyproject.toml
 venv: $(STAMP)
 
 mission: $(STAMP)
-	$(BIN)/auv scenario step --dof north --amplitude 1 --controller cascade --lockstep --out runs/step.mcap --plot runs/step.png
+	$(BIN)/auv scenario wall-follow --lockstep --out runs/wall-follow.mcap --plot runs
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -q
