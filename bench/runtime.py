@@ -313,8 +313,8 @@ def main() -> None:
         " periods, so within one run their phase is fixed: to_tick and b are nearly constant (p50 ~ p99)"
         " and another run can draw another phase; a real DVL's clock drifts and would spread them over"
         " [0, control period] and [0, RawCommand period].",
-        "RawCommand is sent by the thruster driver's own ticker at its command_rate (default 20 Hz),"
-        " not by the control tick: see drivers/thrusters/driver.py _tx_loop.",
+        "RawCommand goes out right after every control tick (ThrusterDriver.send_now), and at least"
+        " at the driver's command_rate as a keep-alive.",
         "process_pct = process_time / wall (all threads); main_thread_pct = the asyncio thread;"
         " control_tick_pct and plant_sim_pct are parts of it (thread_time).",
     ]

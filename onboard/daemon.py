@@ -425,6 +425,7 @@ class Daemon:
         self.setpoints = np.asarray(sp, dtype=float)
         if self.thrusters is not None:
             self.thrusters.set_setpoints(self.setpoints)
+            self.thrusters.send_now()  # one RawCommand per control tick, right after it
         self.stats.ticks += 1
         self._publish_tick(t, nav, d, tau, diag)
         for cb in self.on_tick:

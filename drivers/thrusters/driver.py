@@ -198,6 +198,10 @@ class ThrusterDriver:
         if changed:
             self._kick.set()  # send now: a RawCommand should not wait for the keep-alive tick
 
+    def send_now(self) -> None:
+        """Send a RawCommand at once (the control tick calls this after set_setpoints)."""
+        self._kick.set()
+
     @property
     def setpoints(self) -> tuple[float, ...]:
         return self._setpoints
