@@ -81,6 +81,17 @@ class SetpointCmd(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
     ttl: float = 1.0
 
 
+class MissionCmd(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
+    """Mission request: ``status``, ``abort``, or ``start`` a step (dof, amplitude, hold)."""
+    seq: int
+    t: float
+    source: str = "shore"
+    action: str
+    dof: str = "north"
+    amplitude: float = 0.0
+    hold: float = 2.0
+
+
 class GainsCmd(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
     seq: int
     t: float
@@ -218,10 +229,42 @@ class Daemon:
             port = ports.get(name, entry.port)
             drv_cls, cfg_cls = DEVICES[name].driver()
             dcfg = from_dict(cfg_cls, entry.driver, f"{self.cfg.path} [devices.{name}.driver]")
-            drv = drv_cls(port, self.clock, dcfg)
+            kw = {}
+            if self.cfg.runtime.recording.raw_bytes and DEVICES[name].transport == "serial":
+                kw["opener"] = self._recording_opener(name)
+            drv = drv_cls(port, self.clock, dcfg, **kw)
             self.drivers[name] = drv
             drv.subscribe(self._measurement_handler(name))
         self.thrusters = self.drivers.get("thrusters")
+
+    def _recording_opener(self, device: str):
+        """Open the port as usual, and record every chunk read and written to ``raw/<device>``."""
+        from drivers.transport.stream import open_stream
+
+        daemon = self
+
+        class Recorded:
+            def __init__(self, inner):
+                self.inner, self.url = inner, inner.url
+
+            async def read(self):
+                data = await self.inner.read()
+                daemon.publish(f"raw/{device}", {"dir": "rx", "hex": data.hex()}, zenoh=False)
+                return data
+
+            async def write(self, data):
+                daemon.publish(f"raw/{device}", {"dir": "tx", "hex": bytes(data).hex()}, zenoh=False)
+                await self.inner.write(data)
+
+            async def send_break(self, duration=0.3):
+                await self.inner.send_break(duration)
+
+            async def close(self):
+                await self.inner.close()
+
+        async def opener(port, **kw):
+            return Recorded(await open_stream(port, **kw))
+        return opener
 
     def _measurement_handler(self, name: str) -> Callable[[Any], None]:
         nav = self.navigator
@@ -260,10 +303,10 @@ class Daemon:
 
     # ---- publishing ----------------------------------------------------------------------
 
-    def publish(self, suffix: str, payload: dict) -> None:
+    def publish(self, suffix: str, payload: dict, zenoh: bool = True) -> None:
         """Publish and record; a failure here is counted and logged, never raised into control."""
         try:
-            self._publish(suffix, payload)
+            self._publish(suffix, payload, zenoh)
         except Exception as e:
             self.stats.publish_errors += 1
             if self.stats.publish_errors <= 3:
@@ -280,13 +323,13 @@ class Daemon:
         else:
             self._local_subs.setdefault(suffix, []).append(cb)
 
-    def _publish(self, suffix: str, payload: dict) -> None:
+    def _publish(self, suffix: str, payload: dict, zenoh: bool = True) -> None:
         seq = self._seq.get(suffix, 0)
         self._seq[suffix] = seq + 1
         msg = {"t_pub": self.clock.now(), "seq": seq, **payload}
         for cb in self._local_subs.get(suffix, ()):
             asyncio.get_running_loop().call_soon(cb, msg)
-        if self.bus is not None:
+        if self.bus is not None and zenoh:
             self.bus.publish(suffix, msg, record=False)
         if self.recorder is not None:
             topic = f"auv/{self.vehicle.vehicle.id}/{suffix}"
@@ -346,6 +389,25 @@ class Daemon:
         log.info("gains changed: %s %s %s", m.loop, m.dof, applied)
         return {"ok": True, "applied": applied}
 
+    async def _on_mission(self, m: MissionCmd) -> dict:
+        if m.action == "status":
+            return {"ok": True, "mission": self.mission.state()}
+        if m.action == "abort":
+            was = self.mission.active
+            self.mission.abort(f"operator ({m.source})")
+            return {"ok": True, "was_active": was, "mission": self.mission.state()}
+        if m.action == "start":
+            if self.safety.level >= Reaction.ABORT_MISSION:
+                raise ValueError(f"safety level is {self.safety.level.name.lower()}: reset it first")
+            from onboard.mission import StepMission
+            if not math.isfinite(m.amplitude) or abs(m.amplitude) > 10:
+                raise ValueError("amplitude must be finite and within +-10")
+            self.mission.abort("replaced")
+            self.mission = StepMission(dof=m.dof, amplitude=m.amplitude, hold=m.hold)
+            self.mission.start(self.clock.now())
+            return {"ok": True, "mission": self.mission.state()}
+        raise ValueError(f"action must be status, abort or start, not {m.action!r}")
+
     async def _on_safety_reset(self, m: SimpleCmd) -> dict:
         self.safety.reset()
         return {"ok": True}
@@ -356,6 +418,7 @@ class Daemon:
         b.subscribe("cmd/heartbeat", HeartbeatCmd, self._on_heartbeat)
         for name, typ, fn in (("cmd/stop", SimpleCmd, self._on_stop), ("cmd/resume", SimpleCmd, self._on_resume),
                               ("cmd/setpoint", SetpointCmd, self._on_setpoint), ("cmd/gains", GainsCmd, self._on_gains),
+                              ("cmd/mission", MissionCmd, self._on_mission),
                               ("cmd/safety_reset", SimpleCmd, self._on_safety_reset)):
             b.queryable(name, typ, self._seq_checked(name, fn))
 

@@ -56,6 +56,8 @@ TOPICS: dict[str, tuple[str, dict[str, Any], str]] = {
     "health/<device>": ("out", obj({"device": S, "state": S, "healthy": B, "counters": {"type": "object"},
                                     "framer": {"type": "object"}}),
                         "driver health and counters (frames, bytes dropped, checksum errors, stalls, reconnects)"),
+    "raw/<device>": ("out", obj({"dir": S, "hex": S}), "recording only (recording.raw_bytes): raw serial "
+                                                         "chunks read (rx) and written (tx), hex"),
     "mission/state": ("out", obj({"mission": S, "active": B}), "mission progress"),
     "sim/truth": ("out", obj({"t_sample": N, "eta": {"type": "object"}, "nu": {"type": "object"}}),
                   "emulated runs only: simulator ground truth"),
@@ -87,6 +89,9 @@ TOPICS: dict[str, tuple[str, dict[str, Any], str]] = {
     "cmd/gains": ("in", obj({"seq": I, "t": N, "source": S, "loop": S, "dof": S, "kp": N, "ki": N, "kd": N, "i_limit": N},
                             ("seq", "t", "loop", "dof"), False),
                   "query: change PID gains at run time (validated, bumpless, recorded)"),
+    "cmd/mission": ("in", obj({"seq": I, "t": N, "source": S, "action": S, "dof": S, "amplitude": N, "hold": N},
+                              ("seq", "t", "action"), False),
+                    "query: mission status, abort, or start a step mission; replies the mission state"),
     "cmd/safety_reset": ("in", obj({"seq": I}, (), False), "query: clear latched safety reactions"),
 }
 
@@ -95,6 +100,8 @@ def schema_for(suffix: str) -> tuple[str, dict[str, Any]]:
     key = suffix
     if suffix.startswith("health/"):
         key = "health/<device>"
+    elif suffix.startswith("raw/"):
+        key = "raw/<device>"
     entry = TOPICS.get(key)
     schema = dict(entry[1]) if entry else obj({})
     schema["title"] = suffix

@@ -86,3 +86,40 @@ def test_equal_priority_manual_sources_newest_wins():
         return {g.axis: (g.source, g.value) for g in d.last_decision.grants}
     _, g = run_daemon(script, duration=4.0)
     assert g["surge"] == ("bench-b", 0.2) and g["yaw"] == ("bench-b", 0.1)
+
+
+def test_mission_commands_and_raw_byte_recording(tmp_path):
+    import dataclasses
+
+    from common.mcaplog import read_messages
+    from onboard.config import load_config
+    from onboard.daemon import MissionCmd
+
+    cfg = load_config("config/girona500.toml")
+    rt = cfg.runtime
+    cfg = dataclasses.replace(cfg, runtime=dataclasses.replace(
+        rt, recording=dataclasses.replace(rt.recording, raw_bytes=True)))
+    out = tmp_path / "raw.mcap"
+
+    async def script(d, clock):
+        await clock.sleep(2.0)
+        started = await d._on_mission(MissionCmd(seq=1, t=0.0, action="start", dof="yaw", amplitude=0.3))
+        await clock.sleep(2.0)
+        status = await d._on_mission(MissionCmd(seq=2, t=0.0, action="status"))
+        aborted = await d._on_mission(MissionCmd(seq=3, t=0.0, action="abort"))
+        try:
+            await d._on_mission(MissionCmd(seq=4, t=0.0, action="fly"))
+        except ValueError as e:
+            bad = str(e)
+        return started, status, aborted, bad
+
+    d, (started, status, aborted, bad) = run_daemon(script, cfg=cfg, duration=6.0, record=out)
+    assert started["ok"] and started["mission"]["dof"] == "yaw"
+    assert status["mission"]["active"] and aborted["was_active"] and not aborted["mission"]["active"]
+    assert "action must be" in bad
+    raw = {}
+    for topic, _, m in read_messages(out):
+        if "/raw/" in topic:
+            raw.setdefault((topic.rsplit("/", 1)[1], m["dir"]), []).append(bytes.fromhex(m["hex"]))
+    assert {k[0] for k in raw} == {"micron", "dvl", "ahrs", "depth"}
+    assert b"".join(raw[("ahrs", "tx")]).startswith(bytes.fromhex("FAFF3000D1"))  # GoToConfig went out
