@@ -93,7 +93,50 @@ class Backoff:
         return d
 
 
-class Driver(ABC):
+class DriverLifecycle:
+    """What every driver has, serial or CAN: subscribers, a state with its history, a stop
+    request, and a stop-aware sleep for the reconnect backoff."""
+
+    device = "device"
+    clock: Clock
+    counters: DriverCounters
+
+    def _init_lifecycle(self) -> None:
+        self.state = DriverState.DISCONNECTED
+        self.state_changes: list[tuple[float, str]] = []
+        self._subscribers: list[Callable[[Any], None]] = []
+        self._stop = asyncio.Event()
+
+    def subscribe(self, cb: Callable[[Any], None]) -> None:
+        self._subscribers.append(cb)
+
+    def stop(self) -> None:
+        self._stop.set()
+
+    def notify(self, message: Any) -> None:
+        """Hand a message to subscribers without counting it as a measurement (a status)."""
+        for cb in self._subscribers:
+            try:
+                cb(message)
+            except Exception:  # a consumer bug must not stop the device
+                self.counters.subscriber_errors += 1
+                log.exception("%s: subscriber failed", self.device)
+
+    def _set_state(self, st: DriverState) -> None:
+        if st != self.state:
+            self.state = st
+            self.state_changes.append((self.clock.now(), st.value))
+
+    async def _sleep_or_stop(self, delay: float) -> bool:
+        stop_wait = asyncio.ensure_future(self._stop.wait())
+        try:
+            await asyncio.wait([stop_wait], timeout=delay)
+        finally:
+            stop_wait.cancel()
+        return self._stop.is_set()
+
+
+class Driver(DriverLifecycle, ABC):
     """Base of the serial drivers. Subclasses set ``device`` and implement the hooks."""
 
     device = "device"
@@ -109,7 +152,7 @@ class Driver(ABC):
         self.backoff = backoff or Backoff()
         self.baudrate = baudrate or self.default_baudrate
         self._opener = opener
-        self.state = DriverState.DISCONNECTED
+        self._init_lifecycle()
         self.counters = DriverCounters()
         self.framer: Framer = self.make_framer()
         self.transport: StreamTransport | None = None
@@ -117,11 +160,8 @@ class Driver(ABC):
         self.last_measurement_t: float | None = None
         self._frames: deque = deque()
         self._frame_event = asyncio.Event()
-        self._subscribers: list[Callable[[Any], None]] = []
-        self._stop = asyncio.Event()
         self._reader_task: asyncio.Task | None = None
         self._consecutive_stalls = 0
-        self.state_changes: list[tuple[float, str]] = []
 
     # ---- hooks -------------------------------------------------------------------------------
 
@@ -140,12 +180,6 @@ class Driver(ABC):
         """Called on the n-th consecutive stall while streaming."""
 
     # ---- public ------------------------------------------------------------------------------
-
-    def subscribe(self, cb: Callable[[Any], None]) -> None:
-        self._subscribers.append(cb)
-
-    def stop(self) -> None:
-        self._stop.set()
 
     def health(self) -> DriverHealth:
         age = None if self.last_measurement_t is None else self.clock.now() - self.last_measurement_t
@@ -234,29 +268,7 @@ class Driver(ABC):
             self._set_state(DriverState.STREAMING)
         self.notify(measurement)
 
-    def notify(self, message: Any) -> None:
-        """Hand a message to subscribers without counting it as a measurement (a status)."""
-        for cb in self._subscribers:
-            try:
-                cb(message)
-            except Exception:  # a consumer bug must not stop the device
-                self.counters.subscriber_errors += 1
-                log.exception("%s: subscriber failed", self.device)
-
     # ---- internals ---------------------------------------------------------------------------
-
-    def _set_state(self, st: DriverState) -> None:
-        if st != self.state:
-            self.state = st
-            self.state_changes.append((self.clock.now(), st.value))
-
-    async def _sleep_or_stop(self, delay: float) -> bool:
-        stop_wait = asyncio.ensure_future(self._stop.wait())
-        try:
-            await asyncio.wait([stop_wait], timeout=delay)
-        finally:
-            stop_wait.cancel()
-        return self._stop.is_set()
 
     async def _reader(self) -> None:
         assert self.transport is not None

@@ -37,7 +37,7 @@ from typing import Any, Callable, Sequence
 
 from common.clock import Clock
 from common.tomlconf import q
-from drivers.base import Backoff, DriverCounters, DriverHealth, DriverState
+from drivers.base import Backoff, DriverCounters, DriverHealth, DriverLifecycle, DriverState
 from drivers.measurements import EscOnline, EscStatusSample, NodeStatusSample
 from drivers.thrusters.dronecan_codec import (
     CanFrame,
@@ -145,7 +145,7 @@ class EscState:
         }
 
 
-class ThrusterDriver:
+class ThrusterDriver(DriverLifecycle):
     """Commands the ESC bank and monitors it. ``await run()`` until ``stop()``."""
 
     device = "thrusters"
@@ -159,8 +159,7 @@ class ThrusterDriver:
         self.cfg = cfg or ThrusterConfig()
         self.backoff = backoff or Backoff(self.cfg.reconnect_initial, self.cfg.reconnect_max)
         self._factory = transport_factory
-        self.state = DriverState.DISCONNECTED
-        self.state_changes: list[tuple[float, str]] = []
+        self._init_lifecycle()
         self.counters = ThrusterCounters()
         self.reassembler = TransferReassembler(timeout=self.cfg.reassembly_timeout)
         self.transport: Any = None
@@ -173,8 +172,6 @@ class ThrusterDriver:
         self._tid = 0
         self._index_of = {nid: k for k, nid in enumerate(self.cfg.esc_node_ids)}
         self._escs = [EscState(nid, k) for k, nid in enumerate(self.cfg.esc_node_ids)]
-        self._subscribers: list[Callable[[Any], None]] = []
-        self._stop = asyncio.Event()
         self._session_t0 = 0.0
 
     # ---- public ------------------------------------------------------------------------------
@@ -182,9 +179,6 @@ class ThrusterDriver:
     @property
     def n_escs(self) -> int:
         return len(self._escs)
-
-    def subscribe(self, cb: Callable[[Any], None]) -> None:
-        self._subscribers.append(cb)
 
     def set_setpoints(self, s: Sequence[float]) -> None:
         """Normalised thrust per ESC (COLA2 order), clipped to [-1, 1]; NaN commands 0."""
@@ -435,25 +429,7 @@ class ThrusterDriver:
     def publish(self, measurement: Any) -> None:
         self.counters.measurements += 1
         self.last_measurement_t = self.clock.now()
-        for cb in self._subscribers:
-            try:
-                cb(measurement)
-            except Exception:  # a consumer bug must not stop the thrusters
-                self.counters.subscriber_errors += 1
-                log.exception("%s: subscriber failed", self.device)
-
-    def _set_state(self, st: DriverState) -> None:
-        if st != self.state:
-            self.state = st
-            self.state_changes.append((self.clock.now(), st.value))
-
-    async def _sleep_or_stop(self, delay: float) -> bool:
-        stop_wait = asyncio.ensure_future(self._stop.wait())
-        try:
-            await asyncio.wait([stop_wait], timeout=delay)
-        finally:
-            stop_wait.cancel()
-        return self._stop.is_set()
+        self.notify(measurement)
 
     async def _close_transport(self) -> None:
         tr, self.transport = self.transport, None
