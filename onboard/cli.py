@@ -405,7 +405,13 @@ def joystick(
             _fail(f"joystick: {err}", 1)
         raise typer.Exit(rc)
     limits = {"surge": max_surge, "sway": max_sway, "heave": max_heave, "yaw": max_yaw}
-    raise typer.Exit(js.interactive(connect, vehicle, rate, limits, gamepad=gamepad))
+    if any(v < 0 for v in limits.values()):
+        raise typer.BadParameter("--max-* limits must be >= 0")
+    try:
+        rc = js.interactive(connect, vehicle, rate, limits, gamepad=gamepad)
+    except Exception as err:  # zenoh: the vehicle is not reachable
+        _fail(f"joystick: {err}", 1)
+    raise typer.Exit(rc)
 
 
 @app.command()

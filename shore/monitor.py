@@ -1,0 +1,358 @@
+"""Shore monitor: a live picture of every vehicle on a zenoh network, built from its topics.
+
+:class:`Snapshot` subscribes (callback handler, never an undrained FIFO) to ``auv/*/**`` or
+``auv/<id>/**`` and keeps, per vehicle id: the navigation state and its validity, who holds each
+axis (``arbiter/state``) and the stop latch, the safety state and the latest safety events, each
+driver's health and counters (``health/<device>``), the thruster setpoints and ESC status, the
+mission progress, and per topic the message rate over a sliding window and the age of the last
+message. ``auv monitor`` shows it as a rich dashboard (~4 Hz) or prints one JSON snapshot.
+
+Speaks zenoh only; imports nothing of the onboard runtime.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import threading
+import time
+from collections import deque
+from typing import Any, Iterable
+
+DEVICES = ("micron", "dvl", "ahrs", "depth", "thrusters")
+AXES = ("surge", "sway", "heave", "roll", "pitch", "yaw")
+MAX_EVENTS = 10
+
+
+def open_session(connect: Iterable[str] = (), listen: Iterable[str] = (), mode: str = "peer"):
+    """A zenoh session with explicit endpoints and scouting off. Peer mode, so that several
+    ``connect`` endpoints (one per vehicle) can be used at once; a peer whose target is not up yet
+    keeps retrying."""
+    import zenoh
+
+    cfg: dict[str, Any] = {"mode": mode, "connect": {"endpoints": list(connect)},
+                           "scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": False}}}
+    if mode != "client":
+        cfg["listen"] = {"endpoints": list(listen)}
+    return zenoh.open(zenoh.Config.from_json5(json.dumps(cfg)))
+
+
+class _Vehicle:
+    def __init__(self, vid: str):
+        self.id = vid
+        self.first_seen: float | None = None
+        self.last_seen: float | None = None
+        self.latest: dict[str, dict] = {}            # suffix -> last payload
+        self.arrivals: dict[str, deque] = {}         # suffix -> receipt times (monotonic)
+        self.counts: dict[str, int] = {}
+        self.last_rx: dict[str, float] = {}
+        self.events: deque = deque(maxlen=MAX_EVENTS)
+        self.bad: int = 0
+
+
+class Snapshot:
+    """Thread-safe collector; feed it with :meth:`on_message` (or :meth:`attach` a session)."""
+
+    def __init__(self, vehicle: str | None = None, window: float = 2.0, clock=time.monotonic):
+        self.vehicle = vehicle
+        self.window = float(window)
+        self.clock = clock
+        self.started = clock()
+        self._lock = threading.Lock()
+        self._v: dict[str, _Vehicle] = {}
+        self._subs: list[Any] = []
+        self.messages = 0
+
+    @property
+    def key_expr(self) -> str:
+        return f"auv/{self.vehicle}/**" if self.vehicle else "auv/*/**"
+
+    def attach(self, session) -> None:
+        def on_sample(sample) -> None:
+            try:
+                self.on_message(str(sample.key_expr), sample.payload.to_bytes())
+            except Exception:  # never raise into zenoh's thread
+                pass
+        self._subs.append(session.declare_subscriber(self.key_expr, on_sample))
+
+    def detach(self) -> None:
+        for s in self._subs:
+            try:
+                s.undeclare()
+            except Exception:
+                pass
+        self._subs.clear()
+
+    # ---- input ---------------------------------------------------------------------------------
+
+    def on_message(self, key: str, data: bytes | str | dict, now: float | None = None) -> None:
+        parts = key.split("/", 2)
+        if len(parts) < 3 or parts[0] != "auv":
+            return
+        vid, suffix = parts[1], parts[2]
+        if self.vehicle and vid != self.vehicle:
+            return
+        now = self.clock() if now is None else now
+        payload = None
+        if isinstance(data, dict):
+            payload = data
+        else:
+            try:
+                payload = json.loads(data)
+            except (ValueError, UnicodeDecodeError):
+                payload = None
+        with self._lock:
+            self.messages += 1
+            v = self._v.get(vid)
+            if v is None:
+                v = self._v[vid] = _Vehicle(vid)
+                v.first_seen = now
+            v.last_seen = now
+            q = v.arrivals.get(suffix)
+            if q is None:
+                q = v.arrivals[suffix] = deque()
+            q.append(now)
+            while q and q[0] < now - self.window:
+                q.popleft()
+            v.counts[suffix] = v.counts.get(suffix, 0) + 1
+            v.last_rx[suffix] = now
+            if not isinstance(payload, dict):
+                v.bad += 1
+                return
+            v.latest[suffix] = payload
+            if suffix == "safety/events":
+                v.events.append(payload)
+
+    # ---- output --------------------------------------------------------------------------------
+
+    def vehicles(self) -> list[str]:
+        with self._lock:
+            return sorted(self._v)
+
+    def to_json(self, now: float | None = None) -> dict[str, Any]:
+        now = self.clock() if now is None else now
+        with self._lock:
+            return {"t": time.time(), "collected_s": round(now - self.started, 3), "key_expr": self.key_expr,
+                    "messages": self.messages,
+                    "vehicles": {vid: self._vehicle_json(v, now) for vid, v in sorted(self._v.items())}}
+
+    def _rate(self, v: _Vehicle, suffix: str, now: float) -> float:
+        """Messages per second over the sliding window: (n - 1) / (last - first) of the arrivals
+        inside it (0 with fewer than two, so a topic that stopped decays to 0)."""
+        ts = [t for t in v.arrivals.get(suffix, ()) if t >= now - self.window]
+        if len(ts) < 2:
+            return 0.0
+        span = ts[-1] - ts[0]
+        return (len(ts) - 1) / span if span > 1e-6 else float(len(ts) - 1) / 1e-6
+
+    def _vehicle_json(self, v: _Vehicle, now: float) -> dict[str, Any]:
+        L = v.latest
+        age = {s: now - t for s, t in v.last_rx.items()}
+        nav = L.get("nav/state")
+        arb = L.get("arbiter/state")
+        axes = (arb or {}).get("axes") or {}
+        holders = {a: (axes.get(a) or {}).get("source") for a in AXES if a in axes}
+        health: dict[str, Any] = {}
+        for s, p in L.items():
+            if s.startswith("health/"):
+                dev = s[len("health/"):]
+                health[dev] = {"healthy": bool(p.get("healthy")), "state": p.get("state"),
+                               "counters": p.get("counters") or {}, "framer": p.get("framer") or {},
+                               "last_error": p.get("last_error"), "crashes": p.get("crashes", 0),
+                               "data_age_s": p.get("age_s"), "age_s": age.get(s)}
+        sp = L.get("thrusters/setpoints")
+        esc = L.get("thrusters/esc")
+        safety = L.get("safety/state")
+        topics = {s: {"rate_hz": round(self._rate(v, s, now), 2), "age_s": round(age[s], 3), "count": v.counts[s]}
+                  for s in sorted(v.counts)}
+        return {
+            "id": v.id,
+            "age_s": round(now - (v.last_seen or now), 3),
+            "navigation": None if nav is None else {
+                "valid": bool(nav.get("valid")), "initialised": nav.get("initialised"),
+                "dead_reckoning": nav.get("dead_reckoning"), "reasons": nav.get("reasons", []),
+                "warnings": nav.get("warnings", []), "t": nav.get("t"),
+                **{k: nav.get(k) for k in ("north_m", "east_m", "down_m", "roll_rad", "pitch_rad", "yaw_rad",
+                                           "u_mps", "v_mps", "w_mps", "r_radps", "altitude_m")},
+                "age_s": age.get("nav/state")},
+            "nav_valid": bool(nav and nav.get("valid")),
+            "arbiter": None if arb is None else {"stopped": bool(arb.get("stopped")), "axes": axes,
+                                                 "holders": holders, "age_s": age.get("arbiter/state")},
+            "stopped": None if arb is None else bool(arb.get("stopped")),
+            "joystick_axes": sorted(a for a, h in holders.items() if h == "joystick"),
+            "safety": None if safety is None else {"level": safety.get("level"), "latched": safety.get("latched", {}),
+                                                   "active": safety.get("active", []),
+                                                   "events": safety.get("events", [])[-5:],
+                                                   "age_s": age.get("safety/state")},
+            "events": list(v.events),
+            "health": health,
+            "all_healthy": bool(health) and all(h["healthy"] for h in health.values())
+                           and all(d in health for d in DEVICES),
+            "thrusters": None if sp is None else {"setpoints": sp.get("setpoints"), "names": sp.get("names"),
+                                                  "t": sp.get("t"), "age_s": age.get("thrusters/setpoints"),
+                                                  "max_abs": max((abs(x) for x in sp.get("setpoints") or [0.0]),
+                                                                 default=0.0)},
+            "esc": None if esc is None else {k: {f: e.get(f) for f in ("online", "healthy", "health", "mode")}
+                                             | {"rpm": (e.get("last_status") or {}).get("rpm"),
+                                                "current_a": (e.get("last_status") or {}).get("current_a")}
+                                             for k, e in (esc.get("escs") or {}).items()},
+            "mission": L.get("mission/state"),
+            "control": None if "control/state" not in L else {"controller": L["control/state"].get("controller"),
+                                                              "wrench": L["control/state"].get("wrench"),
+                                                              "note": L["control/state"].get("note")},
+            "topics": topics,
+            "bad_payloads": v.bad,
+        }
+
+
+# --------------------------------------------------------------------------- collection
+
+
+def collect(connect: Iterable[str], vehicle: str | None = None, wait: float = 2.0, window: float = 2.0) -> dict:
+    """Open a session, subscribe for ``wait`` seconds and return one snapshot."""
+    sess = open_session(connect)
+    try:
+        snap = Snapshot(vehicle, window=window)
+        snap.attach(sess)
+        time.sleep(max(0.0, wait))
+        out = snap.to_json()
+        snap.detach()
+        return out
+    finally:
+        sess.close()
+
+
+# --------------------------------------------------------------------------- dashboard
+
+
+def _f(x, fmt="{:+.2f}") -> str:
+    if x is None:
+        return "-"
+    if isinstance(x, float) and not math.isfinite(x):
+        return str(x)
+    try:
+        return fmt.format(x)
+    except (ValueError, TypeError):
+        return str(x)
+
+
+def render(snap: dict):
+    """rich renderable: one panel per vehicle with its section tables."""
+    from rich.columns import Columns
+    from rich.console import Group
+    from rich.panel import Panel
+    from rich.table import Table
+    from rich.text import Text
+
+    vehicles = snap.get("vehicles", {})
+    if not vehicles:
+        return Panel(Text(f"waiting for vehicles on {snap.get('key_expr')} ... "
+                          f"({snap.get('collected_s', 0):.1f} s)", style="yellow"), title="auv monitor")
+    panels = []
+    for vid, v in vehicles.items():
+        parts = []
+        nav = v.get("navigation") or {}
+        t = Table(title="navigation", show_header=True, header_style="bold", expand=False)
+        for c in ("valid", "N m", "E m", "D m", "yaw deg", "u", "v", "w", "r", "alt", "age s"):
+            t.add_column(c)
+        if nav:
+            yaw = nav.get("yaw_rad")
+            t.add_row(Text("valid" if nav.get("valid") else "INVALID", style="green" if nav.get("valid") else "red"),
+                      _f(nav.get("north_m")), _f(nav.get("east_m")), _f(nav.get("down_m")),
+                      _f(math.degrees(yaw) if yaw is not None else None, "{:+.1f}"),
+                      _f(nav.get("u_mps")), _f(nav.get("v_mps")), _f(nav.get("w_mps")), _f(nav.get("r_radps")),
+                      _f(nav.get("altitude_m"), "{:.2f}"), _f(nav.get("age_s"), "{:.2f}"))
+            if nav.get("reasons"):
+                t.caption = "; ".join(map(str, nav["reasons"]))
+        parts.append(t)
+        arb = v.get("arbiter") or {}
+        t = Table(title="arbiter" + (" [STOPPED]" if arb.get("stopped") else ""), header_style="bold")
+        for c in ("axis", "holder", "prio", "kind", "value"):
+            t.add_column(c)
+        for a, g in (arb.get("axes") or {}).items():
+            src = g.get("source")
+            t.add_row(a, Text(str(src or "-"), style="cyan" if src == "joystick" else ""), _f(g.get("priority"), "{}"),
+                      str(g.get("kind") or "-"), _f(g.get("value"), "{:+.3f}"))
+        parts.append(t)
+        t = Table(title="health", header_style="bold")
+        for c in ("device", "state", "ok", "meas", "stalls", "reconn", "drop B", "cksum", "crashes", "age s"):
+            t.add_column(c)
+        for dev, h in sorted((v.get("health") or {}).items()):
+            c, fr = h.get("counters", {}), h.get("framer", {})
+            t.add_row(dev, str(h.get("state")), Text("yes" if h["healthy"] else "NO",
+                                                     style="green" if h["healthy"] else "red"),
+                      str(c.get("measurements", "-")), str(c.get("stalls", "-")), str(c.get("reconnects", "-")),
+                      str(fr.get("bytes_dropped", "-")), str(fr.get("bad_checksum", "-")), str(h.get("crashes", 0)),
+                      _f(h.get("age_s"), "{:.1f}"))
+        parts.append(t)
+        thr = v.get("thrusters") or {}
+        t = Table(title="thrusters", header_style="bold")
+        for c in ("name", "setpoint", "online", "health", "rpm", "A"):
+            t.add_column(c)
+        esc = v.get("esc") or {}
+        for i, name in enumerate(thr.get("names") or []):
+            e = esc.get(str(i), {})
+            spv = (thr.get("setpoints") or [None] * (i + 1))[i]
+            t.add_row(str(name), _f(spv, "{:+.3f}"), str(e.get("online", "-")), str(e.get("health", "-")),
+                      str(e.get("rpm", "-")), _f(e.get("current_a"), "{:.2f}"))
+        parts.append(t)
+        saf = v.get("safety") or {}
+        mis = v.get("mission") or {}
+        t = Table(title="safety / mission", header_style="bold", show_header=False)
+        t.add_column("k")
+        t.add_column("v")
+        t.add_row("level", Text(str(saf.get("level", "-")), style="green" if saf.get("level") == "none" else "red"))
+        t.add_row("latched", json.dumps(saf.get("latched", {})))
+        t.add_row("active", ", ".join(saf.get("active", [])) or "-")
+        for ev in (v.get("events") or [])[-3:]:
+            t.add_row("event", f"{_f(ev.get('t'), '{:.1f}')} {ev.get('rule')} -> {ev.get('reaction')} {ev.get('detail', '')}")
+        t.add_row("mission", f"{mis.get('mission', '-')} active={mis.get('active')} finished={mis.get('finished')}"
+                  + (f" aborted={mis['aborted']}" if mis.get("aborted") else ""))
+        parts.append(t)
+        t = Table(title="topics", header_style="bold")
+        for c in ("topic", "Hz", "age s", "n"):
+            t.add_column(c)
+        for s, r in (v.get("topics") or {}).items():
+            t.add_row(s, f"{r['rate_hz']:.1f}", f"{r['age_s']:.2f}", str(r["count"]))
+        parts.append(t)
+        ctl = v.get("control") or {}
+        title = (f"[bold]{vid}[/bold]  controller={ctl.get('controller', '-')}  last msg {v['age_s']:.2f} s ago  "
+                 f"{'ALL HEALTHY' if v.get('all_healthy') else 'degraded'}")
+        panels.append(Panel(Group(Columns(parts[:2]), Columns(parts[2:4]), Columns(parts[4:6])), title=title))
+    return Group(*panels)
+
+
+def run_dashboard(connect: list[str], vehicle: str | None, rate_hz: float = 4.0, window: float = 2.0) -> int:
+    from rich.console import Console
+    from rich.live import Live
+
+    sess = open_session(connect)
+    snap = Snapshot(vehicle, window=window)
+    snap.attach(sess)
+    try:
+        with Live(render(snap.to_json()), console=Console(), refresh_per_second=rate_hz, screen=False) as live:
+            while True:
+                time.sleep(1.0 / rate_hz)
+                live.update(render(snap.to_json()))
+    except KeyboardInterrupt:
+        pass
+    finally:
+        snap.detach()
+        sess.close()
+    return 0
+
+
+def main(connect: list[str], vehicle: str | None = None, once: bool = False, as_json: bool = False,
+         wait: float = 2.0, window: float = 2.0) -> int:
+    if once:
+        snap = collect(connect, vehicle, wait, window)
+        if as_json:
+            print(json.dumps(snap, default=str))
+        else:
+            from rich.console import Console
+            Console().print(render(snap))
+        return 0 if snap["vehicles"] else 1
+    return run_dashboard(connect, vehicle, window=window)
+
+
+__all__ = ["Snapshot", "collect", "render", "open_session", "main"]

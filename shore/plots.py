@@ -1,0 +1,365 @@
+"""Figures from a recording (MCAP): ``auv plot run.mcap --out DIR``.
+
+Files written (each only when the recording has the data for it):
+
+``reference_pose.png``
+    Fig. 10/12 style: per DoF (north, east, depth, yaw) the pose reference held by the arbiter
+    (``arbiter/state``: the ``pose`` value granted on surge / sway / heave / yaw) against the
+    navigation estimate (``nav/state``) and the simulator truth (``sim/truth``).
+``reference_velocity.png``
+    per DoF (u, v, w, r) the velocity request (``control/state``: ``dofs.<dof>.velocity_request``
+    of the cascade, or a ``velocity`` grant in ``arbiter/state``) against nav and truth.
+``trajectory_2d.png`` / ``trajectory_3d.png``
+    nav and truth tracks, the tank walls (``--tank`` environment file, when given), the
+    waypoints (``guidance/waypoints``, ``guidance/active_waypoint``) when recorded.
+``sonar.png``
+    the ``sonar/beam`` bins as a polar image (sonar frame, max echo per cell) and as world
+    points (placed with the navigation pose at each ping; the mount offset is ignored), with
+    the extracted lines (``perception/lines``) when recorded.
+
+Reads MCAP only; imports nothing of the onboard runtime.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from collections import defaultdict
+from pathlib import Path
+from typing import Any, Iterable
+
+import numpy as np
+
+from common.mcaplog import read_messages
+
+POSE = (("north", "surge", "north_m", "north", "m"), ("east", "sway", "east_m", "east", "m"),
+        ("depth", "heave", "down_m", "down", "m"), ("yaw", "yaw", "yaw_rad", "yaw", "deg"))
+VEL = (("u", "surge", "u_mps", "u", "m/s"), ("v", "sway", "v_mps", "v", "m/s"),
+       ("w", "heave", "w_mps", "w", "m/s"), ("r", "yaw", "r_radps", "r", "deg/s"))
+
+
+def load(path: str | Path, vehicle: str | None = None) -> tuple[str | None, dict[str, list[tuple[float, dict]]]]:
+    """Messages of one vehicle (the first seen, unless given) grouped by topic suffix."""
+    by: dict[str, list[tuple[float, dict]]] = defaultdict(list)
+    vid = vehicle
+    for topic, t, m in read_messages(path):
+        parts = topic.split("/", 2)
+        if len(parts) < 3 or parts[0] != "auv" or not isinstance(m, dict):
+            continue
+        if vid is None:
+            vid = parts[1]
+        if parts[1] != vid:
+            continue
+        by[parts[2]].append((t, m))
+    return vid, by
+
+
+def tank_walls(path: str | Path | None) -> np.ndarray | None:
+    if path is None:
+        return None
+    try:
+        doc = tomllib.loads(Path(path).read_text())
+        w = np.asarray(doc["tank"]["walls"], dtype=float)
+        return w if w.ndim == 2 and w.shape[1] == 2 and len(w) >= 3 else None
+    except (OSError, KeyError, ValueError, TypeError, tomllib.TOMLDecodeError):
+        return None
+
+
+def _num(x) -> float:
+    return float(x) if isinstance(x, (int, float)) and x is not None else math.nan
+
+
+def _series(msgs, get) -> tuple[np.ndarray, np.ndarray]:
+    t, y = [], []
+    for tt, m in msgs:
+        try:
+            v = get(m)
+        except (KeyError, TypeError, AttributeError, IndexError):
+            v = None
+        t.append(_num(m.get("t", tt)) if isinstance(m.get("t"), (int, float)) else tt)
+        y.append(_num(v) if v is not None else math.nan)
+    return np.asarray(t, dtype=float), np.asarray(y, dtype=float)
+
+
+def _points(obj: Any) -> list[tuple[float, float, float]]:
+    """(north, east, down) points out of a waypoint payload of unknown exact shape."""
+    out: list[tuple[float, float, float]] = []
+    if isinstance(obj, dict):
+        for kn, ke, kd in (("north", "east", "down"), ("north_m", "east_m", "down_m"), ("n", "e", "d"),
+                           ("x", "y", "z")):
+            if isinstance(obj.get(kn), (int, float)) and isinstance(obj.get(ke), (int, float)):
+                d = obj.get(kd)
+                if d is None:
+                    d = obj.get("depth", obj.get("depth_m"))
+                out.append((float(obj[kn]), float(obj[ke]), float(d) if isinstance(d, (int, float)) else math.nan))
+                return out
+        for k in ("waypoints", "points", "waypoint", "active", "position", "wp", "wp1", "wp2", "p"):
+            if k in obj:
+                out += _points(obj[k])
+        return out
+    if isinstance(obj, (list, tuple)):
+        if 2 <= len(obj) <= 3 and all(isinstance(v, (int, float)) for v in obj):
+            return [(float(obj[0]), float(obj[1]), float(obj[2]) if len(obj) == 3 else math.nan)]
+        for v in obj:
+            out += _points(v)
+    return out
+
+
+def _segments(obj: Any) -> list[tuple[tuple[float, float], tuple[float, float]]]:
+    """((n1, e1), (n2, e2)) segments out of a perception/lines payload."""
+    segs = []
+    items = obj.get("lines", obj.get("segments", [])) if isinstance(obj, dict) else obj
+    for s in items or []:
+        pair = None
+        if isinstance(s, dict):
+            for a, b in (("p1", "p2"), ("start", "end"), ("a", "b")):
+                if a in s and b in s:
+                    pair = (s[a], s[b])
+                    break
+        elif isinstance(s, (list, tuple)) and len(s) == 2:
+            pair = s
+        elif isinstance(s, (list, tuple)) and len(s) == 4 and all(isinstance(v, (int, float)) for v in s):
+            pair = (s[:2], s[2:])
+        if pair is not None:
+            p = [_points(x) for x in pair]
+            if p[0] and p[1]:
+                segs.append(((p[0][0][0], p[0][0][1]), (p[1][0][0], p[1][0][1])))
+    return segs
+
+
+def _plt():
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    return plt
+
+
+def _unwrap(y: np.ndarray) -> np.ndarray:
+    ok = np.isfinite(y)
+    out = y.copy()
+    if ok.any():
+        out[ok] = np.unwrap(y[ok])
+    return out
+
+
+def plot_reference(by, out: Path, which: str = "pose") -> Path | None:
+    arb = by.get("arbiter/state", [])
+    nav = by.get("nav/state", [])
+    tru = by.get("sim/truth", [])
+    ctl = by.get("control/state", [])
+    rows = POSE if which == "pose" else VEL
+    plt = _plt()
+    fig, axes = plt.subplots(len(rows), 1, figsize=(9, 2.4 * len(rows)), sharex=True, squeeze=False)
+    drawn = 0
+    for ax, (name, axis, navk, truk, unit) in zip(axes[:, 0], rows):
+        k = 180 / math.pi if unit.startswith("deg") else 1.0
+        kind = "pose" if which == "pose" else "velocity"
+
+        def ref(m, axis=axis, kind=kind):
+            g = m["axes"][axis]
+            return g["value"] if g.get("kind") == kind else None
+        tr, yr = _series(arb, ref)
+        if which == "velocity" and not np.isfinite(yr).any() and ctl:
+            tr, yr = _series(ctl, lambda m, axis=axis: m["dofs"][axis]["velocity_request"])
+        tn, yn = _series(nav, lambda m, navk=navk: m[navk])
+        tt, yt = _series(tru, lambda m, truk=truk: m["eta" if which == "pose" else "nu"][truk])
+        if name == "yaw":
+            yr, yn, yt = _unwrap(yr), _unwrap(yn), _unwrap(yt)
+        any_here = False
+        if np.isfinite(yr).any():
+            ax.step(tr, yr * k, "k--", where="post", lw=1.2, label="reference" if which == "pose" else "request")
+            any_here = True
+        if np.isfinite(yn).any():
+            ax.plot(tn, yn * k, "C0", lw=1.3, label="navigation")
+            any_here = True
+        if np.isfinite(yt).any():
+            ax.plot(tt, yt * k, "C3", lw=1.0, alpha=0.8, label="truth")
+            any_here = True
+        drawn += any_here
+        ax.set_ylabel(f"{name} ({unit})")
+        if name == "depth":
+            ax.invert_yaxis()
+        ax.grid(alpha=0.3)
+        if any_here:
+            ax.legend(loc="best", fontsize=8)
+    axes[-1, 0].set_xlabel("time (s)")
+    fig.suptitle(f"{which} reference vs response", fontsize=11)
+    fig.tight_layout()
+    if not drawn:
+        plt.close(fig)
+        return None
+    p = out / f"reference_{which}.png"
+    fig.savefig(p, dpi=100)
+    plt.close(fig)
+    return p
+
+
+def _track(by, src: str) -> np.ndarray:
+    if src == "nav":
+        pts = [(m.get("north_m"), m.get("east_m"), m.get("down_m")) for _t, m in by.get("nav/state", [])]
+    else:
+        pts = [((m.get("eta") or {}).get("north"), (m.get("eta") or {}).get("east"), (m.get("eta") or {}).get("down"))
+               for _t, m in by.get("sim/truth", [])]
+    a = np.asarray([[_num(x) for x in p] for p in pts], dtype=float).reshape(-1, 3)
+    return a[np.isfinite(a).all(axis=1)]
+
+
+def _waypoints(by) -> tuple[list, list]:
+    wps: list = []
+    for _t, m in by.get("guidance/waypoints", []):
+        for p in _points(m):
+            if p not in wps:
+                wps.append(p)
+    act: list = []
+    for _t, m in by.get("guidance/active_waypoint", []):
+        for p in _points(m)[:1]:
+            if p not in act:
+                act.append(p)
+    return wps, act
+
+
+def plot_trajectories(by, out: Path, walls: np.ndarray | None) -> list[Path]:
+    nav, tru = _track(by, "nav"), _track(by, "truth")
+    if not len(nav) and not len(tru):
+        return []
+    wps, act = _waypoints(by)
+    plt = _plt()
+    files = []
+    fig, ax = plt.subplots(figsize=(8, 6))
+    if walls is not None:
+        w = np.vstack([walls, walls[:1]])
+        ax.plot(w[:, 1], w[:, 0], "k-", lw=2, label="tank walls")
+    if len(nav):
+        ax.plot(nav[:, 1], nav[:, 0], "C0", lw=1.3, label="navigation")
+        ax.plot(nav[0, 1], nav[0, 0], "C0o", ms=6)
+    if len(tru):
+        ax.plot(tru[:, 1], tru[:, 0], "C3", lw=1.0, alpha=0.8, label="truth")
+    if wps:
+        w = np.asarray(wps)
+        ax.plot(w[:, 1], w[:, 0], "g^--", ms=8, lw=0.8, label="waypoints")
+        for i, p in enumerate(wps):
+            ax.annotate(str(i + 1), (p[1], p[0]), textcoords="offset points", xytext=(4, 4), fontsize=8)
+    if act:
+        a = np.asarray(act)
+        ax.plot(a[:, 1], a[:, 0], "m*", ms=12, label="active waypoint")
+    ax.set_xlabel("east (m)")
+    ax.set_ylabel("north (m)")
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.grid(alpha=0.3)
+    ax.legend(loc="best", fontsize=8)
+    ax.set_title("trajectory (north-east)")
+    fig.tight_layout()
+    p = out / "trajectory_2d.png"
+    fig.savefig(p, dpi=100)
+    plt.close(fig)
+    files.append(p)
+
+    fig = plt.figure(figsize=(8, 6))
+    ax = fig.add_subplot(projection="3d")
+    if walls is not None:
+        w = np.vstack([walls, walls[:1]])
+        ax.plot(w[:, 1], w[:, 0], np.zeros(len(w)), "k-", lw=1.5, label="tank walls (surface)")
+    if len(nav):
+        ax.plot(nav[:, 1], nav[:, 0], nav[:, 2], "C0", lw=1.3, label="navigation")
+    if len(tru):
+        ax.plot(tru[:, 1], tru[:, 0], tru[:, 2], "C3", lw=1.0, alpha=0.8, label="truth")
+    if wps:
+        w = np.asarray(wps)
+        d = np.where(np.isfinite(w[:, 2]), w[:, 2], np.nanmean(nav[:, 2]) if len(nav) else 0.0)
+        ax.scatter(w[:, 1], w[:, 0], d, c="g", marker="^", s=50, label="waypoints")
+    ax.set_xlabel("east (m)")
+    ax.set_ylabel("north (m)")
+    ax.set_zlabel("down (m)")
+    ax.invert_zaxis()
+    ax.legend(loc="best", fontsize=8)
+    ax.set_title("trajectory (3-D, NED)")
+    fig.tight_layout()
+    p = out / "trajectory_3d.png"
+    fig.savefig(p, dpi=100)
+    plt.close(fig)
+    files.append(p)
+    return files
+
+
+def plot_sonar(by, out: Path, walls: np.ndarray | None, threshold: float = 0.5) -> Path | None:
+    beams = by.get("sonar/beam", [])
+    beams = [(t, m) for t, m in beams if m.get("bins")]
+    if not beams:
+        return None
+    plt = _plt()
+    rmax = max(float(m.get("range_m", 0.0)) for _t, m in beams) or 1.0
+    nb = 400
+    nr = max(len(m["bins"]) for _t, m in beams)
+    img = np.zeros((nb, nr))
+    for _t, m in beams:
+        b = np.asarray(m["bins"], dtype=float)
+        i = int(((float(m["bearing_rad"]) % (2 * math.pi)) / (2 * math.pi)) * nb) % nb
+        n = min(len(b), nr)
+        img[i, :n] = np.maximum(img[i, :n], b[:n])
+    # world points: the strongest bins of each ping, placed with the navigation pose at ping time
+    nav = [(m.get("t", t), m) for t, m in by.get("nav/state", []) if m.get("north_m") is not None]
+    nt = np.asarray([x[0] for x in nav], dtype=float)
+    pts = []
+    if len(nt):
+        vmax = max(1.0, float(np.percentile([max(m["bins"]) for _t, m in beams], 90)))
+        for t, m in beams:
+            b = np.asarray(m["bins"], dtype=float)
+            j = int(np.clip(np.searchsorted(nt, m.get("t", t)), 0, len(nt) - 1))
+            nm = nav[j][1]
+            k = int(np.argmax(b[5:])) + 5 if len(b) > 6 else int(np.argmax(b))
+            if b[k] < threshold * vmax:
+                continue
+            r = (k + 0.5) * float(m.get("bin_size_m", rmax / len(b)))
+            a = float(nm.get("yaw_rad") or 0.0) + float(m["bearing_rad"])
+            pts.append((nm["north_m"] + r * math.cos(a), nm["east_m"] + r * math.sin(a), b[k]))
+    lines = []
+    for _t, m in by.get("perception/lines", []):
+        lines = _segments(m) or lines  # the latest non-empty set
+    fig = plt.figure(figsize=(13, 6))
+    ax = fig.add_subplot(1, 2, 1, projection="polar")
+    theta = np.linspace(0, 2 * math.pi, nb + 1)
+    rr = np.linspace(0, rmax, nr + 1)
+    ax.pcolormesh(theta, rr, img.T, shading="flat", cmap="viridis")
+    ax.set_theta_zero_location("N")
+    ax.set_theta_direction(-1)
+    ax.set_title(f"sonar/beam: {len(beams)} pings (max echo, sonar frame)", fontsize=10)
+    ax2 = fig.add_subplot(1, 2, 2)
+    if walls is not None:
+        w = np.vstack([walls, walls[:1]])
+        ax2.plot(w[:, 1], w[:, 0], "k-", lw=2, label="tank walls")
+    if pts:
+        p = np.asarray(pts)
+        sc = ax2.scatter(p[:, 1], p[:, 0], c=p[:, 2], s=4, cmap="viridis", label="strongest return per ping")
+        fig.colorbar(sc, ax=ax2, label="echo")
+    tr = _track(by, "nav")
+    if len(tr):
+        ax2.plot(tr[:, 1], tr[:, 0], "C0", lw=1.0, label="vehicle")
+    for i, (a, b) in enumerate(lines):
+        ax2.plot([a[1], b[1]], [a[0], b[0]], "r-", lw=2.5, label="extracted lines" if i == 0 else None)
+    ax2.set_xlabel("east (m)")
+    ax2.set_ylabel("north (m)")
+    ax2.set_aspect("equal", adjustable="datalim")
+    ax2.grid(alpha=0.3)
+    ax2.legend(loc="best", fontsize=8)
+    ax2.set_title("sonar returns in the world frame" + (f", {len(lines)} lines" if lines else ""), fontsize=10)
+    fig.tight_layout()
+    out_p = out / "sonar.png"
+    fig.savefig(out_p, dpi=100)
+    plt.close(fig)
+    return out_p
+
+
+def plot_all(path: str | Path, out: str | Path, tank: str | Path | None = None,
+             vehicle: str | None = None) -> list[Path]:
+    """Write every figure the recording supports; returns the files written."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    _vid, by = load(path, vehicle)
+    walls = tank_walls(tank)
+    files: list[Path | None] = [plot_reference(by, out, "pose"), plot_reference(by, out, "velocity")]
+    files += plot_trajectories(by, out, walls)
+    files.append(plot_sonar(by, out, walls))
+    return [f for f in files if f is not None]
+
+
+__all__ = ["plot_all", "load", "plot_reference", "plot_trajectories", "plot_sonar", "tank_walls"]
