@@ -31,7 +31,6 @@ def _stream_frames():
                            range_scale=200, txn=0, gain=84, slope=125, ad_span=77, ad_low=40,
                            heading_offset=0, ad_interval=52, left_lim=2400, right_lim=4000,
                            step_size=16, bearing=3200, bins=bytes(range(200)), adc8on=True)
-    ens = pd6.decode  # noqa: F841  (kept: the PD6 example is built from its own lines below)
     lines = [
         b":SA, -2.31, +1.92, 75.20\r\n",
         b":TS,04081111563644,35.0,+21.0,   0.0,1524.0,  0\r\n",

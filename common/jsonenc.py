@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import math
 from typing import Any
 
 import msgspec
@@ -25,6 +24,3 @@ encoder = msgspec.json.Encoder(enc_hook=_hook)
 def encode(obj: Any) -> bytes:
     return encoder.encode(obj)
 
-
-def finite(x: float) -> float | None:
-    return x if math.isfinite(x) else None

@@ -225,7 +225,6 @@ def plot_wall_follow(plot_dir, cfg, tt, X, nav_log, mission, node, wps, walls, k
     poly = np.array(list(cfg.environment.tank.walls) + [cfg.environment.tank.walls[0]], dtype=float)
     W = np.array(wps)
     files = []
-    t_wp = mission.events[0]["t"] if mission.events else 0.0
 
     # Fig. 11: 2-D and 3-D trajectory
     fig = plt.figure(figsize=(12, 5.5))

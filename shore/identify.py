@@ -72,7 +72,7 @@ from scipy import stats
 from scipy.signal import savgol_filter
 
 from common.mcaplog import read_messages
-from vehicle.model import VehicleModel, m2c
+from vehicle.model import VehicleModel
 from vehicle.params import CONFIG_DIR, Vehicle, load_vehicle
 
 DOF_INDEX = {"surge": 0, "sway": 1, "heave": 2, "roll": 3, "pitch": 4, "yaw": 5}

@@ -26,7 +26,7 @@ import math
 import tomllib
 from collections import defaultdict
 from pathlib import Path
-from typing import Any, Iterable
+from typing import Any
 
 import numpy as np
 

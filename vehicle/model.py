@@ -24,7 +24,6 @@ batch form.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from functools import cached_property
 
 import numpy as np
@@ -86,14 +85,6 @@ def thrust_configuration_matrix(positions: np.ndarray, directions: np.ndarray) -
     """T (6 x n): column i = [d_i ; r_i x d_i]."""
     d = directions / np.linalg.norm(directions, axis=1, keepdims=True)
     return np.vstack([d.T, np.cross(positions, d).T])
-
-
-@dataclass(frozen=True)
-class RestoringParams:
-    W: float
-    B: float
-    r_g: np.ndarray
-    r_b: np.ndarray
 
 
 class VehicleModel:

@@ -30,7 +30,6 @@ Configuration: the ``[perception]`` table of the vehicle file (``PerceptionConfi
 from __future__ import annotations
 
 import logging
-import math
 from collections import deque
 from dataclasses import dataclass
 from types import SimpleNamespace

@@ -18,7 +18,8 @@ from drivers.depth.keller import (
     ReadChannelRequest,
     UnknownRequest,
 )
-from drivers.framing import REASONS, DecodeError, Framer, Skip
+from drivers.framing import DecodeError
+from tests.drivers.framer_props import comparable, feed_all, split, strict_framer
 
 SETTINGS = settings(max_examples=200, deadline=None,
                     suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
@@ -222,47 +223,6 @@ def test_crc_matches_bitwise(data):
 # ------------------------------------------------------------------------------------------------
 
 
-def strict_framer(extract) -> tuple[Framer, list]:
-    errors: list = []
-
-    def checked(buf, start):
-        try:
-            res = extract(buf, start)
-            if isinstance(res, Skip):
-                assert res.count >= 1 and res.reason in REASONS, res
-            elif res is not None:
-                assert 0 < res.size <= len(buf) - start, res
-            return res
-        except Exception as exc:  # noqa: BLE001 - reported by the test
-            errors.append(exc)
-            raise
-
-    return Framer(checked), errors
-
-
-def feed_all(extract, chunks) -> tuple[list, Framer]:
-    f, errors = strict_framer(extract)
-    out = []
-    for c in chunks:
-        out += f.feed(c)
-    assert not errors, errors
-    return out, f
-
-
-def split(data: bytes, cuts: list[int]) -> list[bytes]:
-    points = sorted({min(c, len(data)) for c in cuts})
-    out, prev = [], 0
-    for p in points:
-        out.append(data[prev:p])
-        prev = p
-    return out + [data[prev:]]
-
-
-def comparable(f: Framer) -> tuple:
-    s = f.stats
-    return (s.frames, s.bytes_dropped, s.bad_checksum, s.bad_length, s.bad_payload, len(f))
-
-
 CODECS = {"reply": (keller.extract_reply, replies), "request": (keller.extract_request, requests)}
 # A reply's size follows from its function byte, so a cut frame at the end of a stream waits for
 # bytes that will never come (the driver resets the framer on a reply timeout). Address 0 never
@@ -307,11 +267,17 @@ def test_mutated_frame_then_later_frames_recovered(data, name):
         victim = victim[:i] + bytes([data.draw(u8)]) + victim[i:]
     else:
         victim = victim[:i]
-    stream = b"".join(m.encode() for m in before) + victim + b"".join(m.encode() for m in after)
-    stream += FLUSH
-    out, _ = feed_all(extract, [stream])
+    # The Keller bus has no sync byte and no length: a damaged reply followed at once by the
+    # next one can merge with it when a CRC collides (about 1 in 65536, and hypothesis finds
+    # such cases). On the bus that cannot happen: the host polls, and after a reply timeout the
+    # driver resets its framer before the next request (DepthDriver._request). Model that.
+    f, errors = strict_framer(extract)
+    out = f.feed(b"".join(m.encode() for m in before) + victim)
+    f.reset()  # the reply timeout
+    later = f.feed(b"".join(m.encode() for m in after) + FLUSH)
+    assert not errors, errors
     assert out[: len(before)] == before
-    assert out[len(out) - len(after):] == after
+    assert later == after
 
 
 @SETTINGS

@@ -9,7 +9,8 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from drivers.dvl import commands, pd0, pd6
-from drivers.framing import REASONS, DecodeError, Framer, Skip
+from drivers.framing import DecodeError
+from tests.drivers.framer_props import comparable, feed_all, split, strict_framer
 
 SETTINGS = settings(max_examples=200, deadline=None,
                     suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
@@ -32,48 +33,6 @@ PD6_EXAMPLE = (
 # ------------------------------------------------------------------------------------------------
 # strict framer: the shared Framer swallows codec exceptions, so record them and fail instead
 # ------------------------------------------------------------------------------------------------
-
-
-def strict_framer(extract) -> tuple[Framer, list]:
-    errors: list = []
-
-    def checked(buf, start):
-        try:
-            res = extract(buf, start)
-            if isinstance(res, Skip):
-                assert res.count >= 1 and res.reason in REASONS, res
-            elif res is not None:
-                assert 0 < res.size <= len(buf) - start, res
-            return res
-        except Exception as exc:  # noqa: BLE001 - reported by the test
-            errors.append(exc)
-            raise
-
-    return Framer(checked), errors
-
-
-def feed_all(extract, chunks) -> tuple[list, Framer]:
-    f, errors = strict_framer(extract)
-    out = []
-    for c in chunks:
-        out += f.feed(c)
-    assert not errors, errors
-    return out, f
-
-
-def split(data: bytes, cuts: list[int]) -> list[bytes]:
-    points = sorted({min(c, len(data)) for c in cuts})
-    out, prev = [], 0
-    for p in points:
-        out.append(data[prev:p])
-        prev = p
-    return out + [data[prev:]]
-
-
-def comparable(f: Framer) -> tuple:
-    s = f.stats
-    # garbage counts resynchronisation events, which depend on chunking; the bytes do not
-    return (s.frames, s.bytes_dropped, s.bad_checksum, s.bad_length, s.bad_payload, len(f))
 
 
 # ------------------------------------------------------------------------------------------------

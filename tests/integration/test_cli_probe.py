@@ -6,7 +6,6 @@ import json
 import math
 import subprocess
 import sys
-import time
 
 import numpy as np
 import pytest
@@ -75,7 +74,6 @@ def test_probe_serial_devices_over_tcp(device, check):
 
 
 def test_probe_fails_clearly_when_nothing_answers():
-    t = time.perf_counter()
     r = subprocess.run([*AUV, "probe", "micron", "socket://127.0.0.1:9", "--timeout", "2"],
                        capture_output=True, text=True, timeout=30)
     assert r.returncode == 1 and "did not answer within 2 s" in r.stderr

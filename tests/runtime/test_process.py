@@ -3,14 +3,12 @@ most about a second of the recording; a crashing driver does not take the daemon
 
 from __future__ import annotations
 
-import asyncio
 import os
 import signal
 import subprocess
 import sys
 import time
 
-import pytest
 from mcap.reader import make_reader
 
 from common.mcaplog import read_messages
