@@ -179,7 +179,11 @@ def run_daemon(
     no_zenoh: bool = typer.Option(False, "--no-zenoh", help="run without the zenoh bridge"),
     controller: Optional[str] = typer.Option(None, help="velocity | cascade | position (default: from config)"),
     listen: Optional[str] = typer.Option(None, help="zenoh listen endpoint, e.g. tcp/127.0.0.1:7447"),
+    connect: Optional[str] = typer.Option(None, help="zenoh endpoint to connect to (--role perception)"),
     vehicle_id: Optional[str] = typer.Option(None, "--vehicle-id", help="override vehicle.id"),
+    role: str = typer.Option("all", help="all | control | perception (perception and control as "
+                                         "separate processes, talking over zenoh topics only)"),
+    mission: str = typer.Option("none", help="none | wall-follow (Control Scenario II)"),
 ) -> None:
     """The onboard daemon. SIGINT/SIGTERM zero the thrusters, then close the recording."""
     import dataclasses
@@ -200,8 +204,14 @@ def run_daemon(
     except ConfigError as err:
         _fail(str(err))
     rt = cfg.runtime
-    if listen or vehicle_id:
+    if role not in ("all", "control", "perception"):
+        raise typer.BadParameter("--role must be all, control or perception")
+    if mission not in ("none", "wall-follow"):
+        raise typer.BadParameter("--mission must be none or wall-follow")
+    if listen or vehicle_id or connect:
         z = dataclasses.replace(rt.zenoh, listen=(listen,)) if listen else rt.zenoh
+        if connect:
+            z = dataclasses.replace(z, connect=(connect,), listen=(listen,) if listen else ())
         rt = dataclasses.replace(rt, zenoh=z)
         veh = cfg.vehicle
         if vehicle_id:
@@ -211,8 +221,31 @@ def run_daemon(
     if not no_record and rt.recording.enabled:
         record = out or Path(rt.recording.directory) / f"run-{_time.strftime('%Y%m%d-%H%M%S')}.mcap"
 
+    if role == "perception":
+        if no_zenoh:
+            raise typer.BadParameter("--role perception talks over zenoh: drop --no-zenoh")
+        from onboard.roles import run_perception
+
+        async def perception(clock):
+            return await run_perception(cfg, clock, duration)
+        typer.echo(json.dumps(run_clock(perception, lockstep=False), default=str))
+        return
+    if role == "control" and (no_zenoh or mission != "wall-follow"):
+        raise typer.BadParameter("--role control is the wall-follow mission over zenoh: "
+                                 "use --mission wall-follow and keep zenoh on")
+
     async def main(clock):
-        d = Daemon(cfg, clock, emulated=emulated, record=record, zenoh=not no_zenoh, controller=controller)
+        mis, comps = None, []
+        if mission == "wall-follow":
+            from onboard.guidance import WallFollowMission, mission_component
+            mis = WallFollowMission.from_config(cfg, remote=(role == "control"))
+            comps.append(mission_component(mis))
+            if role == "all":
+                from onboard.perception.node import PerceptionNode
+                comps.insert(0, PerceptionNode(cfg))
+        d = Daemon(cfg, clock, emulated=emulated, record=record, zenoh=not no_zenoh,
+                   controller=controller or ("position" if mis else None), mission=mis)
+        d.components.extend(comps)
         return await d.run(duration=duration, install_signals=True)
 
     summary = run_clock(main, lockstep=lockstep)
