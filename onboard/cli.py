@@ -165,6 +165,24 @@ def emulate(
 
 scenario_app = typer.Typer(no_args_is_help=True, help="Scenarios on the emulated vehicle.")
 app.add_typer(scenario_app, name="scenario")
+log_app = typer.Typer(no_args_is_help=True, help="Recordings: repair.")
+app.add_typer(log_app, name="log")
+
+
+@log_app.command("recover")
+def log_recover(
+    broken: Path = typer.Argument(..., help="truncated / damaged MCAP (e.g. after a SIGKILL)"),
+    fixed: Path = typer.Argument(..., help="output: a valid, indexed MCAP"),
+) -> None:
+    """Rewrite every readable message of a damaged recording into a valid file; prints the
+    report as JSON (exit 1 if the output could not be written)."""
+    from common.mcaprecover import recover
+
+    if not broken.exists():
+        _fail(f"{broken}: no such file")
+    rep = recover(broken, fixed)
+    typer.echo(json.dumps(rep.to_json()))
+    raise typer.Exit(0 if rep.ok else 1)
 
 
 @app.command("run")

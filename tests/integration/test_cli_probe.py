@@ -38,7 +38,8 @@ def probe(*args: str, timeout: float = 60) -> list[dict]:
 def test_probe_micron_against_emulated_pty_sees_the_wall():
     emu = Emulator("micron", "--pty")
     try:
-        rows = probe("micron", emu.port, "--count", "50", "--range-m", "20", "--step", "1.8 deg", "--n-bins", "200")
+        # --count counts every message printed, head statuses (mtAlive, 1 Hz) included
+        rows = probe("micron", emu.port, "--count", "80", "--range-m", "20", "--step", "1.8 deg", "--n-bins", "200")
     finally:
         emu.close()
     assert emu.port.startswith("/dev/")
