@@ -125,7 +125,8 @@ class Daemon:
     def __init__(self, cfg: DaemonConfig, clock: Clock, *, emulated: bool = True,
                  record: str | Path | None = None, zenoh: bool = True,
                  controller: str | None = None, mission: Mission | None = None,
-                 seed: int | None = None, env_override=None, vehicle_override=None):
+                 seed: int | None = None, env_override=None, vehicle_override=None,
+                 keep_truth: bool = False):
         self.cfg = cfg
         self.clock = clock
         self.emulated = emulated
@@ -163,6 +164,8 @@ class Daemon:
         self.heartbeat_t: float | None = None
         self.started_at = 0.0
         self.armed_at: float | None = None
+        # (t, state) at the truth rate, for scenario metrics; off by default, as it grows forever
+        self.keep_truth = keep_truth
         self.truth_log: list[tuple[float, np.ndarray]] = []
         self.tick_log: list[dict] = []
         self._tasks: list[asyncio.Task] = []
@@ -513,7 +516,8 @@ class Daemon:
         if self.sim is not None and every and self.stats.ticks % every == 0:
             self.sim.advance_to(t)
             x = self.sim.x.copy()
-            self.truth_log.append((t, x))
+            if self.keep_truth:
+                self.truth_log.append((t, x))
             from sim_backends.simulator import truth_message
             self.publish("sim/truth", truth_message(t, x, self.sim.n_thr, self.stats.ticks, "simulator",
                                                     self.sim.setpoints))

@@ -38,7 +38,7 @@ def run_step(config: str | Path, dof: str, amplitude: float, controller: str, *,
     nav_log: list[tuple[float, float]] = []
 
     async def main(clock):
-        d = Daemon(cfg, clock, emulated=True, record=out, zenoh=zenoh, controller=controller,
+        d = Daemon(cfg, clock, emulated=True, record=out, zenoh=zenoh, controller=controller, keep_truth=True,
                    mission=mission, seed=seed, vehicle_override=vehicle_override)
 
         def on_tick(dm, t):

@@ -85,7 +85,7 @@ def run_wall_follow(config: str | Path = "config/girona500.toml", *, lockstep: b
     nav_log: list[tuple[float, float, float, float, float]] = []
 
     async def main(clock):
-        d = Daemon(cfg, clock, emulated=True, record=out, zenoh=False, controller="position",
+        d = Daemon(cfg, clock, emulated=True, record=out, zenoh=False, controller="position", keep_truth=True,
                    mission=mission, seed=seed)
         d.components.extend([node, mission_component(mission)])
 

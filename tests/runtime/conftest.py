@@ -22,7 +22,8 @@ def run_daemon(script, *, cfg=None, mission=None, duration=30.0, controller=None
     cfg = cfg or load_config("config/girona500.toml")
 
     async def main(clock):
-        d = Daemon(cfg, clock, emulated=True, zenoh=False, mission=mission, controller=controller, record=record)
+        d = Daemon(cfg, clock, emulated=True, zenoh=False, mission=mission, controller=controller, record=record,
+                   keep_truth=True)
         task = asyncio.create_task(d.run(duration=duration))
         ready = asyncio.ensure_future(d.ready.wait())
         await asyncio.wait([ready, task], return_when=asyncio.FIRST_COMPLETED)
