@@ -242,8 +242,10 @@ class Driver(DriverLifecycle, ABC):
                 pass
         return self._frames.popleft()
 
-    async def wait_for(self, predicate: Callable[[Any], bool], timeout: float, what: str) -> Any:
-        """Skip frames until one matches; ConfigureError if none within ``timeout``."""
+    async def wait_for(self, predicate: Callable[[Any], bool], timeout: float, what: str,
+                       on_frame: Callable[[Any], None] | None = None) -> Any:
+        """Skip frames until one matches; ConfigureError if none within ``timeout``.
+        ``on_frame`` sees every frame on the way (e.g. to publish statuses)."""
         deadline = self.clock.now() + timeout
         while True:
             remaining = deadline - self.clock.now()
@@ -253,6 +255,8 @@ class Driver(DriverLifecycle, ABC):
                 frame = await self.next_frame(remaining)
             except Stall:
                 raise ConfigureError(f"{self.device}: timed out waiting for {what}") from None
+            if on_frame is not None:
+                on_frame(frame)
             if predicate(frame):
                 return frame
 

@@ -22,7 +22,7 @@ def test_port_strings():
     assert parse_can_port("socketcand:127.0.0.1:29536/can0") == {
         "interface": "socketcand", "host": "127.0.0.1", "port": 29536, "channel": "can0"}
     assert parse_can_port("virtual:bus1")["interface"] == "virtual"
-    for bad in ("udp_multicast:x", "socketcand:host/can0", "virtual:"):
+    for bad in ("slcan:x", "kvaser:0", "socketcand:host/can0", "virtual:"):  # only our three kinds
         with pytest.raises(PortError):
             parse_can_port(bad)
 

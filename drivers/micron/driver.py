@@ -183,19 +183,11 @@ class MicronDriver(Driver):
     async def _await(self, predicate, timeout: float, what: str):
         """Next frame matching ``predicate``; mtAlive frames are published on the way.
         ConfigureError after ``timeout``."""
-        deadline = self.clock.now() + timeout
-        while True:
-            remaining = deadline - self.clock.now()
-            if remaining <= 0:
-                raise ConfigureError(f"{self.device}: timed out waiting for {what}")
-            try:
-                frame = await self.next_frame(remaining)
-            except Stall:
-                raise ConfigureError(f"{self.device}: timed out waiting for {what}") from None
-            if isinstance(frame, Alive):
-                self._status(frame)
-            if predicate(frame):
-                return frame
+        return await self.wait_for(predicate, timeout, what, on_frame=self._status_if_alive)
+
+    def _status_if_alive(self, frame) -> None:
+        if isinstance(frame, Alive):
+            self._status(frame)
 
     async def _send_head_command(self) -> None:
         self.drain_frames()

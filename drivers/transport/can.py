@@ -9,7 +9,7 @@ port string                                  python-can interface
                                              process serves the protocol on 127.0.0.1)
 ===========================================  =================================================
 
-``udp_multicast`` is deliberately not offered: it sends onto the LAN.
+python-can's UDP multicast interface is deliberately not offered: it sends onto the LAN.
 
 The virtual bus has no file descriptor, and python-can's Notifier would read it from a thread,
 which makes lockstep runs nondeterministic. So virtual buses are read on the event loop:
