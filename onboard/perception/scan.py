@@ -50,22 +50,11 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from common.tomlconf import q
+from vehicle.model import rotation_zyx  # body -> NED, the model's convention
 
 __all__ = ["ScanConfig", "wall_return", "PoseHistory", "Scan", "ScanAssembler", "rotation_zyx"]
 
 _TWO_PI = 2.0 * math.pi
-
-
-def rotation_zyx(roll: float, pitch: float, yaw: float) -> np.ndarray:
-    """Body -> NED rotation (same convention as :func:`vehicle.model.rotation_zyx`)."""
-    cf, sf = math.cos(roll), math.sin(roll)
-    ct, st = math.cos(pitch), math.sin(pitch)
-    cp, sp = math.cos(yaw), math.sin(yaw)
-    return np.array([
-        [cp * ct, -sp * cf + cp * st * sf, sp * sf + cp * cf * st],
-        [sp * ct, cp * cf + sf * st * sp, -cp * sf + st * sp * cf],
-        [-st, ct * sf, ct * cf],
-    ])
 
 
 def _wrap(a: float) -> float:
