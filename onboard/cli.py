@@ -516,7 +516,8 @@ def plot(
 def verify(
     a: Path = typer.Argument(..., help="first recording (e.g. simulation)"),
     b: Path = typer.Argument(..., help="second recording (e.g. the field run; settling relative to it)"),
-    source: str = typer.Option("nav", "--source", help="nav | truth"),
+    source: str = typer.Option("auto", "--source",
+                               help="auto | sensors (output error on DVL/AHRS) | nav | truth (equation error)"),
     overshoot_pp: float = typer.Option(2.0, "--overshoot-pp", help="max overshoot difference, percentage points"),
     settling_rel: float = typer.Option(0.1, "--settling-rel", help="max relative settling-time difference"),
     plot_png: Optional[Path] = typer.Option(None, "--plot", help="overlay PNG"),
@@ -525,8 +526,11 @@ def verify(
     """Compare two step-scenario recordings DoF by DoF (PASS / FLAG); exit code is always 0."""
     from shore.verify import Thresholds, format_table, plot as vplot, verify as run_verify
 
-    if source not in ("nav", "truth"):
-        raise typer.BadParameter("--source must be nav or truth")
+    if source not in ("auto", "sensors", "nav", "truth"):
+        raise typer.BadParameter("--source must be auto, sensors, nav or truth")
+    dof_list = tuple(d.strip() for d in dofs.split(",") if d.strip())
+    if not dof_list or any(d not in ("surge", "sway", "heave", "yaw") for d in dof_list):
+        raise typer.BadParameter("--dofs: a comma-separated subset of surge, sway, heave, yaw")
     for p in (a, b):
         if not p.exists():
             _fail(f"{p}: no such file")
@@ -547,21 +551,26 @@ def verify(
 def identify(
     paths: list[Path] = typer.Argument(..., help="MCAP recording(s)"),
     out: Optional[Path] = typer.Option(None, "--out", help="write an identified vehicle config (TOML)"),
-    source: str = typer.Option("nav", "--source", help="nav | truth"),
+    source: str = typer.Option("auto", "--source",
+                               help="auto | sensors (output error on DVL/AHRS) | nav | truth (equation error)"),
     as_json: bool = typer.Option(False, "--json", help="print the result as JSON"),
     vehicle: Path = typer.Option(DEFAULT_VEHICLE, "--vehicle", help="base vehicle config"),
+    dofs: str = typer.Option("surge,sway,heave,yaw", "--dofs", help="comma-separated DoFs to identify"),
 ) -> None:
     """Estimate added mass, damping (and buoyancy) per DoF with their confidence intervals."""
     from shore.identify import format_result, identify as run_identify, write_config
 
-    if source not in ("nav", "truth"):
-        raise typer.BadParameter("--source must be nav or truth")
+    if source not in ("auto", "sensors", "nav", "truth"):
+        raise typer.BadParameter("--source must be auto, sensors, nav or truth")
+    dof_list = tuple(d.strip() for d in dofs.split(",") if d.strip())
+    if not dof_list or any(d not in ("surge", "sway", "heave", "yaw") for d in dof_list):
+        raise typer.BadParameter("--dofs: a comma-separated subset of surge, sway, heave, yaw")
     for p in paths:
         if not p.exists():
             _fail(f"{p}: no such file")
     base = _cfg_path(vehicle)
     try:
-        res = run_identify(paths, source=source, vehicle=base)
+        res = run_identify(paths, source=source, vehicle=base, dofs=dof_list)
     except (ValueError, ConfigError) as err:
         _fail(str(err))
     if as_json:

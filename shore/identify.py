@@ -20,9 +20,21 @@ shared by all DoFs (``fit_gain``). Everything else is kept and computed as *know
   submerged fraction of the model (the excitation runs at mid depth, where it is 1);
 * no water current (a tank; the runs are in still water).
 
-Inputs from the recording
--------------------------
-* Motion: ``source="nav"`` (default) the navigation estimate ``auv/<id>/nav/state`` (valid
+Two fits
+--------
+* ``source="sensors"`` (what ``"auto"``, the default, picks when the recording holds the raw
+  DVL and AHRS samples, as every daemon recording does): the *output-error* fit of
+  :mod:`shore.identify_oe`. The same per-DoF equation is integrated from the logged thrust and
+  fitted to the DVL and gyro samples at their own time stamps; it needs no differentiation and
+  white sensor noise does not bias it. This is the fit for field logs.
+* ``source="nav"`` or ``"truth"``: the *equation-error* least squares below, on velocities and
+  their derivatives on one grid. Exact on simulator truth; on the navigation estimate the
+  filter's lag and its prediction between DVL pings bias it (the surge added mass by about half
+  on the excitation run), which is why ``"auto"`` prefers the sensors.
+
+Inputs from the recording (equation error)
+------------------------------------------
+* Motion: ``source="nav"`` the navigation estimate ``auv/<id>/nav/state`` (valid
   samples only: ``north_m ... yaw_rad``, ``u_mps ... r_radps``), or ``source="truth"`` the
   simulator ground truth ``auv/<id>/sim/truth`` (emulated runs).
 * Thrust: the commanded setpoints ``auv/<id>/thrusters/setpoints`` (what the vehicle logs),
@@ -259,23 +271,30 @@ def _load(path: str | Path, source: str, thrust: str) -> tuple[dict[str, np.ndar
 def thrust_from_setpoints(sp_t: np.ndarray, sp: np.ndarray, t_eval: np.ndarray, model: VehicleModel,
                           delay: float = DEFAULT_COMMAND_DELAY) -> np.ndarray:
     """Thruster forces at ``t_eval`` from logged setpoints: map -> saturation -> first-order lag,
-    exact for commands held between time stamps (applied ``delay`` after them). (n, n_thr)."""
+    exact for commands held between time stamps (applied ``delay`` after them). (n, n_thr).
+
+    With command c_k held from t_k, f(t) = c_k + (f(t_k) - c_k) exp(-(t - t_k) / t_thr): the
+    forces at the command times are a short recursion, the rest is vectorised."""
     f_cmd = np.asarray(model.thruster_map.setpoint_to_force(sp), dtype=float)
-    f_cmd = np.clip(f_cmd, -model.f_max_neg, model.f_max_pos)
-    te = sp_t + delay
+    f_cmd = np.clip(f_cmd, -model.f_max_neg, model.f_max_pos).reshape(len(sp_t), -1)
+    te = np.asarray(sp_t, dtype=float) + delay
     tc = model.thruster_time_constant
-    out = np.zeros((t_eval.size, f_cmd.shape[1]))
-    f = np.zeros(f_cmd.shape[1])
-    t_now = te[0] if te.size else 0.0
-    c = np.zeros(f_cmd.shape[1])
-    k = 0
-    for n, tq in enumerate(t_eval):
-        while k < te.size and te[k] <= tq:
-            f = c + (f - c) * math.exp(-(te[k] - t_now) / tc) if te[k] > t_now else f
-            t_now = max(t_now, te[k])
-            c = f_cmd[k]
-            k += 1
-        out[n] = c + (f - c) * math.exp(-(tq - t_now) / tc) if tq > t_now else f
+    t_eval = np.asarray(t_eval, dtype=float)
+    n_thr = f_cmd.shape[1]
+    if te.size == 0:
+        return np.zeros((t_eval.size, n_thr))
+    f_at = np.zeros((te.size, n_thr))     # force when command k takes over
+    decay = np.exp(-np.maximum(np.diff(te), 0.0) / tc)
+    f = np.zeros(n_thr)
+    for k in range(1, te.size):
+        f = f_cmd[k - 1] + (f - f_cmd[k - 1]) * decay[k - 1]
+        f_at[k] = f
+    k = np.searchsorted(te, t_eval, side="right") - 1
+    out = np.zeros((t_eval.size, n_thr))   # before the first command: no thrust
+    on = k >= 0
+    kk = k[on]
+    e = np.exp(-(t_eval[on] - te[kk]) / tc)[:, None]
+    out[on] = f_cmd[kk] + (f_at[kk] - f_cmd[kk]) * e
     return out
 
 
@@ -369,7 +388,7 @@ def _as_vehicle(vehicle) -> Vehicle:
 
 
 def identify(paths: str | Path | Iterable[str | Path], *, dofs=("surge", "sway", "heave", "yaw"),
-             source: str = "nav", vehicle: Vehicle | str | Path | None = None, fit_gain: bool = False,
+             source: str = "auto", vehicle: Vehicle | str | Path | None = None, fit_gain: bool = False,
              fit_added_mass: bool | None = None, fit_buoyancy: bool = True,
              command_delay: float | str = "auto", thrust: str = "setpoints", select: str = "all",
              sg_window: float = 0.55, sg_order: int = 3, iterations: int = 3,
@@ -387,7 +406,11 @@ def identify(paths: str | Path | Iterable[str | Path], *, dofs=("surge", "sway",
     command jitter of the station-keeping phases (whose timing on the CAN link varies) out of
     the regressors. ``command_delay``: seconds from a logged setpoint to the thruster, or
     ``"auto"``: the delay on a 5 ms grid in [0, 0.1] s that minimises the summed normalised
-    residual of all DoFs (the emulated CAN link gives about 40 ms). See the module docstring."""
+    residual of all DoFs (the emulated CAN link gives about 40 ms). ``source``: ``"auto"``
+    (``"sensors"`` when every recording holds DVL and AHRS samples, else ``"nav"``),
+    ``"sensors"`` (output error, :mod:`shore.identify_oe`; there ``command_delay`` is searched
+    per DoF and ``fit_gain`` / ``t_ranges`` are not available), ``"nav"`` or ``"truth"``
+    (equation error). See the module docstring."""
     if isinstance(paths, (str, Path)):
         paths = [paths]
     paths = tuple(str(p) for p in paths)
@@ -402,6 +425,19 @@ def identify(paths: str | Path | Iterable[str | Path], *, dofs=("surge", "sway",
         raise ValueError("select must be auto, all or segments")
     base = _as_vehicle(vehicle)
     model = VehicleModel(base)
+    if source == "auto":
+        from shore.identify_oe import has_sensor_data
+        source = "sensors" if all(has_sensor_data(p) for p in paths) else "nav"
+    if source == "sensors":
+        if fit_gain:
+            raise ValueError("fit_gain needs the equation-error fit (source 'nav' or 'truth')")
+        if t_ranges:
+            raise ValueError("t_ranges needs the equation-error fit (source 'nav' or 'truth')")
+        return _identify_sensors(paths, base, model, dofs, fit_buoyancy=fit_buoyancy, select=select,
+                                 command_delay=command_delay, iterations=iterations,
+                                 min_excitation=min_excitation, max_condition=max_condition)
+    if source not in ("nav", "truth"):
+        raise ValueError("source must be auto, sensors, nav or truth")
     fit_am = (not fit_gain) if fit_added_mass is None else bool(fit_added_mass)
     notes: list[str] = []
     data = []
@@ -505,40 +541,77 @@ def identify(paths: str | Path | Iterable[str | Path], *, dofs=("surge", "sway",
     else:
         delay = float(command_delay)
     sols, systems, gain_est, _cost = fit(delay, iterations, timing_spread if timing_tolerance is not None else 0.0)
-    hy = base.hydrodynamics
     fits = {}
     for dof, (theta, cov, res, A, y, dfree) in sols.items():
         names = systems[dof][0]
         exc = systems[dof][4]
         i = DOF_INDEX[dof]
         se = np.sqrt(np.maximum(np.diag(cov), 0.0))
-        tq = stats.t.ppf(0.975, dfree)
-        ests = {}
-        for k, name in enumerate(names):
-            if name == "displaced_volume":
-                b, unit = base.rigid_body.displaced_volume, "m^3"
-            else:
-                b, unit = float(getattr(hy, name)[i]), PARAM_UNITS[name][i]
-            ests[name] = Estimate(name, float(theta[k]), float(se[k]),
-                                  (float(theta[k] - tq * se[k]), float(theta[k] + tq * se[k])), float(b), unit)
+        ests = _estimates(base, i, names, theta, se, stats.t.ppf(0.975, dfree))
         yc = y - y.mean()
         r2 = 1.0 - float(res @ res) / float(yc @ yc) if float(yc @ yc) > 0 else math.nan
         An = A / np.maximum(np.linalg.norm(A, axis=0), 1e-300)
         cond = float(np.linalg.cond(An))
-        warns = []
-        if exc < min_excitation:
-            warns.append(f"not excited (std of velocity {exc:.3g} < {min_excitation:g})")
-        if cond > max_condition:
-            warns.append(f"ill-conditioned regressors (condition {cond:.3g})")
-        for e in ests.values():
-            if e.rel_se > 0.2:
-                warns.append(f"{e.name} poorly determined (se {100 * e.rel_se:.0f} %)")
-            if e.value <= 0 and e.name != "displaced_volume":
-                warns.append(f"{e.name} = {e.value:.3g} is not positive (the vehicle file needs >= 0)")
+        warns = _warnings(exc, cond, ests, min_excitation, max_condition)
         fits[dof] = DofFit(dof, ests, r2, float(np.sqrt(res @ res / max(1, res.size))), int(res.size), cond, exc, warns)
     res = IdentResult(fits, base, source, paths, gain_est, max(1, iterations), notes)
     res.command_delay = delay
     res.selection = "segments" if use_segments else "all"
+    return res
+
+
+def _warnings(exc: float, cond: float, ests: dict[str, Estimate], min_excitation: float,
+              max_condition: float) -> list[str]:
+    warns = []
+    if exc < min_excitation:
+        warns.append(f"not excited (std of velocity {exc:.3g} < {min_excitation:g})")
+    if cond > max_condition:
+        warns.append(f"ill-conditioned regressors (condition {cond:.3g})")
+    for e in ests.values():
+        if e.rel_se > 0.2:
+            warns.append(f"{e.name} poorly determined (se {100 * e.rel_se:.0f} %)")
+        if e.value <= 0 and e.name != "displaced_volume":
+            warns.append(f"{e.name} = {e.value:.3g} is not positive (the vehicle file needs >= 0)")
+    return warns
+
+
+def _estimates(base: Vehicle, i: int, names, theta, se, tq) -> dict[str, Estimate]:
+    hy = base.hydrodynamics
+    ests = {}
+    for k, name in enumerate(names):
+        if name == "displaced_volume":
+            b, unit = base.rigid_body.displaced_volume, "m^3"
+        else:
+            b, unit = float(getattr(hy, name)[i]), PARAM_UNITS[name][i]
+        ests[name] = Estimate(name, float(theta[k]), float(se[k]),
+                              (float(theta[k] - tq * se[k]), float(theta[k] + tq * se[k])), float(b), unit)
+    return ests
+
+
+def _identify_sensors(paths, base: Vehicle, model: VehicleModel, dofs, *, fit_buoyancy: bool, select: str,
+                      command_delay, iterations: int, min_excitation: float, max_condition: float) -> IdentResult:
+    """The output-error fit on the raw DVL / AHRS / depth samples (:mod:`shore.identify_oe`)."""
+    from shore.identify_oe import identify_output_error, load_sensors
+
+    if select == "segments":
+        segs = True
+    elif select == "auto":
+        segs = all(load_sensors(p, model).schedule for p in paths)
+    else:
+        segs = False
+    delay = None if command_delay == "auto" else float(command_delay)
+    oe, notes = identify_output_error(paths, base, model, dofs, fit_buoyancy=fit_buoyancy, select_segments=segs,
+                                      tail=SEGMENT_TAIL, delay=delay, passes=iterations)
+    fits = {}
+    for dof, f in oe.items():
+        se = np.sqrt(np.maximum(np.diag(f.cov), 0.0))
+        ests = _estimates(base, DOF_INDEX[dof], f.names, f.theta, se, stats.t.ppf(0.975, f.dfree))
+        r2 = 1.0 - f.rss / f.tss if f.tss > 0 else math.nan
+        fits[dof] = DofFit(dof, ests, r2, math.sqrt(f.rss / max(1, f.n)), f.n, f.condition, f.excitation,
+                           _warnings(f.excitation, f.condition, ests, min_excitation, max_condition))
+    res = IdentResult(fits, base, "sensors", tuple(paths), None, max(3, iterations), notes)
+    res.command_delay = float(np.median([f.delay for f in oe.values()]))
+    res.selection = "segments" if segs else "all"
     return res
 
 

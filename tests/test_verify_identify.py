@@ -7,7 +7,9 @@ The controller's model is the nominal one in every run; only the simulated plant
 
 (a) ``verify`` of the nominal simulation against the field run of Control Scenario I (north and
     yaw steps, cascade controller) FLAGs the stepped DoFs;
-(b) ``identify`` on the field excitation log recovers the perturbed parameters within 10 %;
+(b) ``identify`` on the field excitation log recovers the perturbed parameters within 10 %, from
+    what a field log holds (the DVL, AHRS and depth samples and the thruster setpoints: the
+    output-error fit), not from the simulator truth;
 (c) a simulation with the identified config matches the field run's overshoot within 2 pp and
     its settling time within 10 %, where the nominal model did not.
 """
@@ -69,7 +71,7 @@ def runs(tmp_path_factory):
     exc = d / "field_excitation.mcap"
     ex = run_excitation(CONFIG, exc, vehicle_override=field)
     assert ex["safety"] == "none", ex
-    ident = identify(exc, source="truth")
+    ident = identify(exc)  # source "auto": the raw DVL / AHRS samples, as from a field log
     cfg_path = write_config(ident, CONFIG, d / "girona500_identified.toml")
     identified = load_vehicle(cfg_path)
     rec["identified"] = {dof: step("identified", dof, identified) for dof in STEPS}
@@ -101,6 +103,8 @@ def test_verify_of_a_recording_with_itself_passes(runs):
 def test_identify_recovers_the_field_parameters_within_10pct(runs):
     res, field = runs["ident"], runs["field"]
     print(format_result(res, field))
+    assert res.source == "sensors"   # no simulator truth involved
+    assert res.notes and all("edge of its range" not in n for n in res.notes)
     for dof in IDENT_DOFS:
         fit = res.dofs[dof]
         assert fit.r2 > 0.99, fit
