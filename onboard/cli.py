@@ -498,6 +498,7 @@ def plot(
     path: Path = typer.Argument(..., help="MCAP recording"),
     out: Path = typer.Option(Path("plots"), "--out", help="output directory"),
     tank: Optional[Path] = typer.Option(DEFAULT_TANK, "--tank", help="environment config with the tank walls"),
+    vehicle: Path = typer.Option(DEFAULT_VEHICLE, "--vehicle", help="vehicle config (sonar mount)"),
 ) -> None:
     """PNG figures from a log: reference vs response per DoF, trajectories, sonar scans."""
     from shore.plots import plot_all
@@ -505,7 +506,11 @@ def plot(
     if not path.exists():
         _fail(f"{path}: no such file")
     tank_path = _cfg_path(tank) if tank is not None else None
-    files = plot_all(path, out, tank=tank_path if tank_path is not None and tank_path.exists() else None)
+    try:
+        files = plot_all(path, out, tank=tank_path if tank_path is not None and tank_path.exists() else None,
+                         vehicle_config=_cfg_path(vehicle))
+    except ConfigError as err:
+        _fail(str(err))
     for f in files:
         typer.echo(str(f))
     if not files:

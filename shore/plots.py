@@ -14,7 +14,7 @@ Files written (each only when the recording has the data for it):
     waypoints (``guidance/waypoints``, ``guidance/active_waypoint``) when recorded.
 ``sonar.png``
     the ``sonar/beam`` bins as a polar image (sonar frame, max echo per cell) and as world
-    points (placed with the navigation pose at each ping; the mount offset is ignored), with
+    points (placed with the navigation pose at each ping and the vehicle file's sonar mount), with
     the extracted lines (``perception/lines``) when recorded.
 
 Reads MCAP only; imports nothing of the onboard runtime.
@@ -281,43 +281,65 @@ def plot_trajectories(by, out: Path, walls: np.ndarray | None) -> list[Path]:
     return files
 
 
-def plot_sonar(by, out: Path, walls: np.ndarray | None, threshold: float = 0.5) -> Path | None:
+def sonar_world_points(beams, nav_msgs, sonar_mount=None, threshold: float = 0.5) -> list[tuple[float, float, float]]:
+    """(north, east, echo) of the strongest bin of each ping above ``threshold`` x the 90th
+    percentile of the peaks, placed with the navigation pose at ping time and the sonar mount
+    (the geometry of :class:`onboard.perception.scan.ScanAssembler`)."""
+    from onboard.perception.scan import ScanAssembler
+
+    geometry = ScanAssembler(sonar_mount=sonar_mount).beam_geometry
+    nav = [(m.get("t", t), m) for t, m in nav_msgs if m.get("north_m") is not None]
+    nt = np.asarray([x[0] for x in nav], dtype=float)
+    pts: list[tuple[float, float, float]] = []
+    if not len(nt) or not beams:
+        return pts
+    rmax = max(float(m.get("range_m", 0.0)) for _t, m in beams) or 1.0
+    vmax = max(1.0, float(np.percentile([max(m["bins"]) for _t, m in beams], 90)))
+    for t, m in beams:
+        b = np.asarray(m["bins"], dtype=float)
+        j = int(np.clip(np.searchsorted(nt, m.get("t", t)), 0, len(nt) - 1))
+        nm = nav[j][1]
+        k = int(np.argmax(b[5:])) + 5 if len(b) > 6 else int(np.argmax(b))
+        if b[k] < threshold * vmax:
+            continue
+        r = (k + 0.5) * float(m.get("bin_size_m", rmax / len(b)))
+        pose = [float(nm.get(key) or 0.0) for key in ("north_m", "east_m", "down_m", "roll_rad", "pitch_rad",
+                                                       "yaw_rad")]
+        pos, a = geometry(float(m["bearing_rad"]), pose)
+        pts.append((float(pos[0] + r * math.cos(a)), float(pos[1] + r * math.sin(a)), float(b[k])))
+    return pts
+
+
+def plot_sonar(by, out: Path, walls: np.ndarray | None, threshold: float = 0.5, sonar_mount=None) -> Path | None:
+    """``sonar_mount``: the vehicle's ``sensors.sonar`` (position, orientation). Without it the
+    returns are drawn from the vehicle origin, which smears a wall seen from opposite headings
+    by twice the lever arm."""
     beams = by.get("sonar/beam", [])
     beams = [(t, m) for t, m in beams if m.get("bins")]
     if not beams:
         return None
     plt = _plt()
     rmax = max(float(m.get("range_m", 0.0)) for _t, m in beams) or 1.0
-    nb = 400
+    # one cell per head step: finer cells would leave empty (black) spokes between the pings
+    steps = [abs(float(m.get("step_rad") or 0.0)) for _t, m in beams]
+    step = float(np.median([x for x in steps if x > 0])) if any(x > 0 for x in steps) else 2 * math.pi / 400
+    nb = int(np.clip(round(2 * math.pi / step), 50, 1600))
     nr = max(len(m["bins"]) for _t, m in beams)
     img = np.zeros((nb, nr))
     for _t, m in beams:
         b = np.asarray(m["bins"], dtype=float)
-        i = int(((float(m["bearing_rad"]) % (2 * math.pi)) / (2 * math.pi)) * nb) % nb
+        # nearest cell centre: truncation would send a bearing of k steps minus rounding error to
+        # cell k - 1 and leave cell k empty
+        i = int(round((float(m["bearing_rad"]) % (2 * math.pi)) / (2 * math.pi) * nb)) % nb
         n = min(len(b), nr)
         img[i, :n] = np.maximum(img[i, :n], b[:n])
-    # world points: the strongest bins of each ping, placed with the navigation pose at ping time
-    nav = [(m.get("t", t), m) for t, m in by.get("nav/state", []) if m.get("north_m") is not None]
-    nt = np.asarray([x[0] for x in nav], dtype=float)
-    pts = []
-    if len(nt):
-        vmax = max(1.0, float(np.percentile([max(m["bins"]) for _t, m in beams], 90)))
-        for t, m in beams:
-            b = np.asarray(m["bins"], dtype=float)
-            j = int(np.clip(np.searchsorted(nt, m.get("t", t)), 0, len(nt) - 1))
-            nm = nav[j][1]
-            k = int(np.argmax(b[5:])) + 5 if len(b) > 6 else int(np.argmax(b))
-            if b[k] < threshold * vmax:
-                continue
-            r = (k + 0.5) * float(m.get("bin_size_m", rmax / len(b)))
-            a = float(nm.get("yaw_rad") or 0.0) + float(m["bearing_rad"])
-            pts.append((nm["north_m"] + r * math.cos(a), nm["east_m"] + r * math.sin(a), b[k]))
+    pts = sonar_world_points(beams, by.get("nav/state", []), sonar_mount, threshold)
     lines = []
     for _t, m in by.get("perception/lines", []):
         lines = _segments(m) or lines  # the latest non-empty set
     fig = plt.figure(figsize=(13, 6))
     ax = fig.add_subplot(1, 2, 1, projection="polar")
-    theta = np.linspace(0, 2 * math.pi, nb + 1)
+    theta = np.linspace(0, 2 * math.pi, nb + 1) - math.pi / nb   # cell i is centred on i steps
     rr = np.linspace(0, rmax, nr + 1)
     ax.pcolormesh(theta, rr, img.T, shading="flat", cmap="viridis")
     ax.set_theta_zero_location("N")
@@ -350,16 +372,22 @@ def plot_sonar(by, out: Path, walls: np.ndarray | None, threshold: float = 0.5) 
 
 
 def plot_all(path: str | Path, out: str | Path, tank: str | Path | None = None,
-             vehicle: str | None = None) -> list[Path]:
-    """Write every figure the recording supports; returns the files written."""
+             vehicle: str | None = None, vehicle_config: str | Path | None = None) -> list[Path]:
+    """Write every figure the recording supports; returns the files written. ``vehicle``: the
+    vehicle id in the recording; ``vehicle_config``: its vehicle file (for the sonar mount)."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     _vid, by = load(path, vehicle)
     walls = tank_walls(tank)
+    mount = None
+    if vehicle_config is not None:
+        from vehicle.params import load_vehicle
+        mount = load_vehicle(vehicle_config).sensors.sonar
     files: list[Path | None] = [plot_reference(by, out, "pose"), plot_reference(by, out, "velocity")]
     files += plot_trajectories(by, out, walls)
-    files.append(plot_sonar(by, out, walls))
+    files.append(plot_sonar(by, out, walls, sonar_mount=mount))
     return [f for f in files if f is not None]
 
 
-__all__ = ["plot_all", "load", "plot_reference", "plot_trajectories", "plot_sonar", "tank_walls"]
+__all__ = ["plot_all", "load", "plot_reference", "plot_trajectories", "plot_sonar", "sonar_world_points",
+           "tank_walls"]

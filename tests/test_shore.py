@@ -4,6 +4,7 @@ monitor, joystick stop/resume, several vehicles on one network, plot and replay 
 from __future__ import annotations
 
 import json
+import math
 import os
 import socket
 import subprocess
@@ -322,3 +323,32 @@ def test_replay_feeds_the_monitor(step_mcap):
     v = snap["vehicles"]["replayed"]
     assert v["nav_valid"] and v["all_healthy"] and v["mission"]["mission"] == "step"
     assert sum(t["count"] for t in v["topics"].values()) == st["messages"]
+
+
+def test_sonar_world_points_use_the_mount_lever_arm():
+    """A wall 5 m north of the vehicle origin, seen ahead at yaw 0 and astern at yaw pi (head
+    turned to 180 deg): with the 0.55 m bow mount both pings land on the wall; drawn from the
+    origin they would straddle it by the lever arm."""
+    from types import SimpleNamespace
+
+    from shore.plots import sonar_world_points
+
+    mount = SimpleNamespace(position=(0.55, 0.0, -0.45), orientation=(0.0, 0.0, 0.0))
+    bin_size, n = 0.05, 200
+    nav, beams = [], []
+    for t, yaw, bearing in ((1.0, 0.0, 0.0), (2.0, math.pi, math.pi)):
+        nav.append((t, {"t": t, "north_m": 10.0, "east_m": 3.0, "down_m": 1.0, "roll_rad": 0.0, "pitch_rad": 0.0,
+                        "yaw_rad": yaw}))
+        # the sonar sits 0.55 m ahead of the origin: ahead it sees the wall at 4.45 m, astern
+        # (vehicle turned round, the sonar now 0.55 m south of the origin) at 5.55 m
+        r = 5.0 - 0.55 if yaw == 0.0 else 5.0 + 0.55
+        bins = [0] * n
+        bins[int(r / bin_size)] = 200
+        beams.append((t, {"t": t, "bearing_rad": bearing, "bins": bins, "bin_size_m": bin_size, "range_m": 10.0}))
+    pts = sonar_world_points(beams, nav, mount)
+    assert len(pts) == 2
+    for north, east, echo in pts:
+        assert north == pytest.approx(15.0, abs=bin_size) and east == pytest.approx(3.0, abs=1e-9)
+        assert echo == 200
+    naive = sonar_world_points(beams, nav, None)
+    assert abs(naive[0][0] - naive[1][0]) == pytest.approx(2 * 0.55, abs=2 * bin_size)
