@@ -2,17 +2,21 @@
 
 Three processes, real time: the ESC emulator (``auv emulate thrusters --tcp 0``, a socketcand
 server), the daemon with its thrusters pointed at that server as hardware (the other devices
-emulated), and this test as a passive python-can socketcand client decoding RawCommand (from the
-daemon, node 10) and esc.Status (from the ESCs, nodes 20-24). After the SIGKILL, the last
-RawCommand seen + the ESC command timeout (100 ms) + one status period (10 Hz) + the socketcand
-relay latency bounds when every ESC reports rpm 0.
+emulated) and zenoh on a loopback test endpoint, and this test, which starts a step mission over
+zenoh (``shore.client.command``, ``cmd/mission`` start) and is a passive python-can socketcand
+client decoding RawCommand (from the daemon, node 10) and esc.Status (from the ESCs, nodes
+20-24). Once some ESC reports non-zero rpm the daemon is killed; the last RawCommand seen + the
+ESC command timeout (100 ms) + one status period (10 Hz) + the socketcand relay latency bounds
+when every ESC reports rpm 0.
 """
 
 from __future__ import annotations
 
+import asyncio
 import json
 import os
 import shutil
+import socket
 import signal
 import subprocess
 import sys
@@ -71,6 +75,12 @@ class Observer(threading.Thread):
             pass
 
 
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
 def _stop(p: subprocess.Popen) -> None:
     if p.poll() is None:
         p.send_signal(signal.SIGTERM)
@@ -82,11 +92,15 @@ def _stop(p: subprocess.Popen) -> None:
 
 
 def test_sigkill_of_the_daemon_stops_every_esc_within_the_command_timeout(tmp_path):
+    from shore.client import command, session
+
+    ep = f"tcp/127.0.0.1:{free_port()}"
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
     emu = subprocess.Popen([sys.executable, "-m", "onboard.cli", "emulate", "thrusters", "--tcp", "0"],
                            cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     daemon = None
     obs = None
+    shore = None
     try:
         line = emu.stdout.readline()
         assert line, emu.stderr.read()
@@ -104,7 +118,7 @@ def test_sigkill_of_the_daemon_stops_every_esc_within_the_command_timeout(tmp_pa
         obs = Observer(host, tcp_port)
         obs.start()
         daemon = subprocess.Popen([sys.executable, "-m", "onboard.cli", "run", "--config", str(cfg_dir / "g500.toml"),
-                                   "--emulated", "--no-zenoh", "--no-record", "--duration", "60"],
+                                   "--emulated", "--listen", ep, "--no-record", "--duration", "90"],
                                   cwd=ROOT, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
 
         def commands():
@@ -116,8 +130,32 @@ def test_sigkill_of_the_daemon_stops_every_esc_within_the_command_timeout(tmp_pa
                 pytest.fail(daemon.stderr.read().decode()[-3000:])
             assert time.monotonic() - t0 < 60, "no RawCommand from the daemon on the bus"
             time.sleep(0.1)
-        time.sleep(1.0)
 
+        # a 2 m north step, held from 0.2 s on: the surge thrusters spin up
+        shore = session(ep)
+        acks: list = []
+        t1 = time.monotonic()
+        while not acks:        # the queryable is declared once the daemon's bus is up
+            acks = asyncio.run(command(shore, "auv/g500/cmd/mission",
+                                       {"action": "start", "dof": "north", "amplitude": 2.0, "hold": 0.2}))
+            assert time.monotonic() - t1 < 30, "cmd/mission never acknowledged"
+        assert acks[0]["ok"] and acks[0]["mission"]["active"], acks
+        t_start = time.perf_counter()
+
+        def spinning() -> set[int]:
+            return {src for t, src, m in obs.snapshot()
+                    if t > t_start and isinstance(m, EscStatus) and abs(m.rpm) >= 100}
+        t1 = time.monotonic()
+        while not spinning():
+            if daemon.poll() is not None:
+                pytest.fail(daemon.stderr.read().decode()[-3000:])
+            assert time.monotonic() - t1 < 30, "no ESC spun up after the mission start"
+            time.sleep(0.05)
+        time.sleep(0.3)                                  # mid-manoeuvre
+        spinning_at_kill = spinning()
+
+        cmds = [m for t, m in commands()]
+        assert any(c != 0 for c in cmds[-1].cmd), cmds[-1]   # it was driving when killed
         t_kill = time.perf_counter()
         os.kill(daemon.pid, signal.SIGKILL)
         assert daemon.wait(10) == -signal.SIGKILL
@@ -138,14 +176,18 @@ def test_sigkill_of_the_daemon_stops_every_esc_within_the_command_timeout(tmp_pa
             assert zero[0] <= bound, (node, zero[0] - t_last)
             # and it stays stopped: every later status says 0
             assert all(m.rpm == 0 for t, m in after if t >= zero[0])
-        driving = {src for t, src, m in status if t < t_last - 0.2 and m.rpm != 0}
+        driving = {src for t, src, m in status if t_start < t <= t_last and m.rpm != 0}
+        assert driving and driving >= spinning_at_kill, driving
         first_zero = {node: min(t for t, src, m in status if src == node and t > t_last and m.rpm == 0) - t_last
                       for node in ESC_NODES}
-        print(json.dumps({"escs_nonzero_before_kill": sorted(driving),
+        last_rpm = {node: [m.rpm for t, src, m in status if src == node and t <= t_last][-1] for node in ESC_NODES}
+        print(json.dumps({"escs_nonzero_before_kill": sorted(driving), "rpm_before_last_command": last_rpm,
                           "last_command_before_kill_s": t_kill - t_last,
                           "rpm0_after_last_command_s": first_zero,
                           "last_command": list(cmds[-1][1].cmd)}))
     finally:
+        if shore is not None:
+            shore.close()
         if daemon is not None and daemon.poll() is None:
             daemon.kill()
             daemon.wait(10)
