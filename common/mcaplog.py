@@ -1,8 +1,8 @@
 """MCAP recording of JSON messages with JSON-Schema channels (Foxglove reads both).
 
-Crash safety: chunks are small (64 KiB, zstd) and a chunk is also closed once it holds more
-than ``flush_interval`` seconds of log time, so a SIGKILL loses at most about one second
-(``shared/reference/stack.md`` section 5.3). Timestamps are the caller's clock (virtual time in
+Crash safety: chunks are small (64 KiB, zstd) and a chunk is also closed (and the file flushed)
+once it holds more than ``flush_interval`` (0.8 s) of log time, so a SIGKILL loses at most that
+plus the gap between two writes: under 1 s (``shared/reference/stack.md`` section 5.3). Timestamps are the caller's clock (virtual time in
 lockstep), so a lockstep recording is byte-identical across runs with the same seed.
 """
 
@@ -18,7 +18,7 @@ from common.jsonenc import encoder as _enc
 
 
 class McapRecorder:
-    def __init__(self, path: str | Path, *, chunk_size: int = 64 * 1024, flush_interval: float = 1.0,
+    def __init__(self, path: str | Path, *, chunk_size: int = 64 * 1024, flush_interval: float = 0.8,
                  profile: str = "", library: str = "auv-onboard"):
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)

@@ -1,15 +1,19 @@
 """``common.mcaprecover.recover``: a recording cut anywhere (a SIGKILL, a full disk) or followed
 by garbage is rewritten into a valid, indexed MCAP holding exactly the messages of its complete
-chunks, and the loss before the cut is bounded by the recorder's flush interval (1 s)."""
+chunks, and the loss before the cut is bounded by the recorder's flush interval (the daemon's
+default is 0.8 s, so a SIGKILL costs under 1 s)."""
 
 from __future__ import annotations
 
+import json
 import os
 import random
 import signal
+import socket
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import pytest
 from mcap.reader import make_reader
@@ -192,11 +196,30 @@ def test_pure_garbage_and_missing_input_never_raise(tmp_path):
 # --------------------------------------------------------------------------- a real SIGKILL
 
 
+def _auv() -> list[str]:
+    """The installed ``auv`` console script (the same typer app as ``python -m onboard.cli``)."""
+    exe = Path(sys.executable).with_name("auv")
+    return [str(exe)] if exe.exists() else [sys.executable, "-m", "onboard.cli"]
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
 def test_sigkilled_daemon_log_is_recovered_within_one_second(tmp_path):
+    """Kill the daemon in the middle of a step mission (started over zenoh), repair the file with
+    the ``auv log recover`` command, and bound the recorded time lost before the kill by 1 s:
+    chunks are closed every ``recording.flush_interval`` (0.8 s) of log time, plus at most one
+    tick between writes and the scheduling of this loaded machine."""
+    from shore.client import command_sync, session
+
     out = tmp_path / "killed.mcap"
-    p = subprocess.Popen([sys.executable, "-m", "onboard.cli", "run", "--emulated", "--no-zenoh",
-                          "--out", str(out), "--duration", "60"],
+    ep = f"tcp/127.0.0.1:{_free_port()}"
+    p = subprocess.Popen([*_auv(), "run", "--emulated", "--listen", ep, "--out", str(out), "--duration", "90"],
                          stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    shore = None
     try:
         t0 = time.monotonic()
         while not (out.exists() and out.stat().st_size > 20000):  # it is recording control ticks
@@ -204,21 +227,41 @@ def test_sigkilled_daemon_log_is_recovered_within_one_second(tmp_path):
                 pytest.fail(p.stderr.read().decode()[-2000:])
             assert time.monotonic() - t0 < 60, "the daemon did not start recording"
             time.sleep(0.2)
-        time.sleep(3.5)
+        shore = session(ep)
+        acks = []
+        while not acks:
+            acks = command_sync(shore, "auv/g500/cmd/mission",
+                                {"action": "start", "dof": "north", "amplitude": 2.0, "hold": 0.5})
+            assert time.monotonic() - t0 < 90, "cmd/mission never acknowledged"
+        assert acks[0]["ok"] and acks[0]["mission"]["active"], acks
+        time.sleep(3.0)               # a few chunks into the manoeuvre
         t_kill = time.perf_counter()  # CLOCK_MONOTONIC: the daemon's log clock too
         os.kill(p.pid, signal.SIGKILL)
         assert p.wait(10) == -signal.SIGKILL
     finally:
+        if shore is not None:
+            shore.close()
         if p.poll() is None:
             p.kill()
             p.wait(10)
         p.stderr.close()
     fixed = tmp_path / "killed.fixed.mcap"
-    rep = recover(out, fixed)
-    assert rep.ok and rep.truncated and rep.messages > 500
+    r = subprocess.run([*_auv(), "log", "recover", str(out), str(fixed)], capture_output=True, text=True,
+                       timeout=120)
+    assert r.returncode == 0, r.stdout + r.stderr
+    rep = json.loads(r.stdout.strip().splitlines()[-1])
+    assert rep["ok"] and rep["truncated"] and rep["messages"] > 500, rep
     msgs, summary = open_fixed(fixed)
-    assert len(msgs) == rep.messages
+    assert len(msgs) == rep["messages"]
     assert len(msgs) == sum(1 for _ in read_messages(out))   # the tolerant reader agrees
-    assert "auv/g500/thrusters/setpoints" in rep.per_channel
-    lost = t_kill - rep.last_log_time
-    assert 0.0 <= lost < FLUSH + 0.3, rep.to_json()  # flush interval 1 s + a tick and scheduling
+    assert "auv/g500/thrusters/setpoints" in rep["per_channel"]
+    # it was killed mid-mission: the last recorded mission state is an active step, and the
+    # thrusters were driving in the last recorded second
+    missions = [m for _, _, m in read_messages(fixed, ["auv/g500/mission/state"])]
+    assert missions[-1]["mission"] == "step" and missions[-1]["active"], missions[-1]
+    sp = [(t, m) for _, t, m in read_messages(fixed, ["auv/g500/thrusters/setpoints"])]
+    assert max(max(abs(x) for x in m["setpoints"]) for t, m in sp if t > sp[-1][0] - 1.0) > 0.05
+    last = rep["last_log_time_ns"] / 1e9
+    lost = t_kill - last
+    print(json.dumps({"lost_s": round(lost, 3), "recovered_messages": rep["messages"]}))
+    assert 0.0 <= lost <= 1.0, rep

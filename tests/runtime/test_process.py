@@ -53,7 +53,7 @@ def test_sigkill_loses_at_most_about_one_second(tmp_path):
     p.wait(10)
     times = [t for _, t, _ in read_messages(out)]
     assert len(times) > 500
-    assert t_kill - max(times) < 1.3  # flush interval 1 s + one tick
+    assert t_kill - max(times) <= 1.0  # flush interval 0.8 s + one tick + scheduling
 
 
 def test_a_crashing_driver_degrades_its_device_only():
