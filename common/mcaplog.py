@@ -18,62 +18,143 @@ from common.jsonenc import encoder as _enc
 
 
 class McapRecorder:
+    """Write errors (``OSError``: ENOSPC, EACCES, EROFS, EIO...) are contained: the first one is
+    raised to the caller, then the recorder is *failed*: it writes nothing more, never raises
+    again (``close`` included) and counts what it could not record (``not_recorded``: the
+    messages of the chunk that was being written plus every later one). The file keeps every
+    chunk flushed before the error; ``auv log recover`` makes it a valid, indexed MCAP.
+    ``opener(path)`` returns the binary file object (default: ``open(path, "wb")``); tests inject
+    failing files through it."""
+
     def __init__(self, path: str | Path, *, chunk_size: int = 64 * 1024, flush_interval: float = 0.8,
-                 profile: str = "", library: str = "auv-onboard"):
+                 profile: str = "", library: str = "auv-onboard", opener=None):
         self.path = Path(path)
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        self._f = open(self.path, "wb")
-        self._w = Writer(self._f, chunk_size=chunk_size, compression=CompressionType.ZSTD)
-        self._w.start(profile=profile, library=library)
         self._schemas: dict[str, int] = {}
         self._channels: dict[str, int] = {}
         self._seq: dict[int, int] = {}
         self.flush_interval = flush_interval
         self._chunk_start_ns: int | None = None
-        self.messages = 0
+        self.messages = 0           # accepted by write() (recorded or not)
+        self.unflushed = 0          # of those, not yet in a flushed chunk
+        self.dropped = 0            # refused after a failure
+        self.error: str | None = None
         self.closed = False
+        self._f = None
+        self._w = None
+        if not self.path.parent.exists():  # a parent that is a file: open() says ENOTDIR, clearer
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+        self._f = (opener or (lambda p: open(p, "wb")))(self.path)
+        try:
+            self._w = Writer(self._f, chunk_size=chunk_size, compression=CompressionType.ZSTD)
+            self._w.start(profile=profile, library=library)
+        except OSError as e:
+            self._fail(e)
+            raise
+
+    @classmethod
+    def unavailable(cls, path: str | Path, error: BaseException) -> "McapRecorder":
+        """A recorder that could not open its file: it records nothing and counts every message."""
+        self = cls.__new__(cls)
+        self.path, self._schemas, self._channels, self._seq = Path(path), {}, {}, {}
+        self.flush_interval, self._chunk_start_ns = 0.0, None
+        self.messages = self.unflushed = self.dropped = 0
+        self.closed, self._f, self._w = False, None, None
+        self.error = describe_os_error(error)
+        return self
+
+    @property
+    def failed(self) -> bool:
+        return self.error is not None
+
+    @property
+    def not_recorded(self) -> int:
+        return self.dropped + (self.unflushed if self.failed else 0)
+
+    @property
+    def recorded(self) -> int:
+        return self.messages - self.not_recorded
+
+    def _fail(self, e: BaseException) -> None:
+        if self.error is None:
+            self.error = describe_os_error(e)
 
     def channel(self, topic: str, schema_name: str, schema: dict[str, Any]) -> int:
         if topic in self._channels:
             return self._channels[topic]
-        sid = self._schemas.get(schema_name)
-        if sid is None:
-            sid = self._w.register_schema(name=schema_name, encoding="jsonschema",
-                                          data=json.dumps(schema, sort_keys=True).encode())
-            self._schemas[schema_name] = sid
-        cid = self._w.register_channel(topic=topic, message_encoding="json", schema_id=sid)
+        if self._w is None or self.failed:  # ids stay valid for write(), which only counts
+            cid = len(self._channels) + 1
+        else:
+            sid = self._schemas.get(schema_name)
+            if sid is None:
+                sid = self._w.register_schema(name=schema_name, encoding="jsonschema",
+                                              data=json.dumps(schema, sort_keys=True).encode())
+                self._schemas[schema_name] = sid
+            cid = self._w.register_channel(topic=topic, message_encoding="json", schema_id=sid)
         self._channels[topic] = cid
         self._seq[cid] = 0
         return cid
 
     def write(self, channel_id: int, t: float, payload: Any) -> None:
         """Record ``payload`` (JSON-able, or bytes already encoded) at time ``t`` seconds."""
+        self.messages += 1
+        if self.failed or self.closed:
+            self.dropped += 1
+            return
         data = payload if isinstance(payload, (bytes, bytearray)) else _enc.encode(payload)
         ns = int(round(t * 1e9))
         seq = self._seq[channel_id]
         self._seq[channel_id] = seq + 1
-        self._w.add_message(channel_id=channel_id, log_time=ns, data=bytes(data), publish_time=ns, sequence=seq)
-        self.messages += 1
-        if self._chunk_start_ns is None:
-            self._chunk_start_ns = ns
-        elif ns - self._chunk_start_ns >= self.flush_interval * 1e9:
-            self._w.flush()
-            self._chunk_start_ns = None
+        self.unflushed += 1
+        try:
+            self._w.add_message(channel_id=channel_id, log_time=ns, data=bytes(data), publish_time=ns, sequence=seq)
+            if self._chunk_start_ns is None:
+                self._chunk_start_ns = ns
+            elif ns - self._chunk_start_ns >= self.flush_interval * 1e9:
+                self._w.flush()  # the chunk and the file: durable up to here
+                self._chunk_start_ns = None
+                self.unflushed = 0
+        except OSError as e:
+            self._fail(e)
+            raise
 
     def close(self) -> None:
         if self.closed:
             return
         self.closed = True
         try:
-            self._w.finish()
+            if not self.failed and self._w is not None:
+                try:
+                    self._w.finish()
+                    self.unflushed = 0
+                except OSError as e:
+                    self._fail(e)
         finally:
-            self._f.close()
+            if self._f is not None:
+                try:
+                    self._f.close()
+                except OSError as e:  # the buffered tail could not be written either
+                    self._fail(e)
+
+    def stats(self) -> dict[str, Any]:
+        return {"path": str(self.path), "messages": self.messages, "recorded": self.recorded,
+                "not_recorded": self.not_recorded, "error": self.error}
 
     def __enter__(self) -> "McapRecorder":
         return self
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+def describe_os_error(e: BaseException) -> str:
+    """``ENOSPC: No space left on device: /path`` (errno name first, for logs and telemetry)."""
+    import errno as _errno
+
+    code = getattr(e, "errno", None)
+    name = _errno.errorcode.get(code, type(e).__name__) if code is not None else type(e).__name__
+    text = getattr(e, "strerror", None) or str(e)
+    where = getattr(e, "filename", None)
+    return f"{name}: {text}" + (f": {where}" if where else "")
 
 
 def read_messages(path: str | Path, topics: list[str] | None = None):

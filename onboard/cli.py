@@ -269,7 +269,7 @@ def run_daemon(
     summary = run_clock(main, lockstep=lockstep)
     typer.echo(json.dumps({"record": str(record) if record else None, **{k: summary[k] for k in
                                                                         ("ticks", "overruns", "driver_crashes")},
-                           "safety": summary["safety"]["level"]}))
+                           "safety": summary["safety"]["level"], "recording": summary.get("recording")}))
 
 
 @scenario_app.command("step")

@@ -342,9 +342,23 @@ class Daemon:
                 cid = self._channels[topic] = self.recorder.channel(topic, *schema_for(suffix))
             try:
                 self.recorder.write(cid, self.clock.now(), msg)
-            except OSError as e:  # disk full, permissions: report, keep controlling
-                log.error("recording failed: %s", e)
-                self.recorder = None
+            except OSError:  # disk full, permissions: report, keep controlling
+                self._recording_failed()
+
+    def _recording_failed(self) -> None:
+        """Once per failure: a log line and a safety event. The recorder then only counts what it
+        cannot record (``health/recording``); control is never affected."""
+        rec = self.recorder
+        log.error("recording to %s failed: %s; control continues, messages are no longer recorded "
+                  "(counted in health/recording)", rec.path, rec.error)
+        self.publish("safety/events", {"t": self.clock.now(), "rule": "recording_failed",
+                                       "reaction": "informative", "detail": rec.error})
+
+    def _recording_health(self) -> dict:
+        rec = self.recorder
+        return {"device": "recording", "state": "failed" if rec.failed else "recording", "healthy": not rec.failed,
+                "counters": {"messages": rec.messages, "recorded": rec.recorded, "not_recorded": rec.not_recorded},
+                "framer": {}, "last_error": rec.error, "path": str(rec.path)}
 
     # ---- commands ------------------------------------------------------------------------
 
@@ -542,6 +556,8 @@ class Daemon:
                 h = drv.health().to_dict()
                 h["crashes"] = self.stats.driver_crashes.get(name, 0)
                 self.publish(f"health/{name}", h)
+            if self.recorder is not None:
+                self.publish("health/recording", self._recording_health())
             self.publish("safety/state", self.safety.state())
             self.publish("mission/state", self.mission.state())
             if self.thrusters is not None:
@@ -557,9 +573,9 @@ class Daemon:
             rc = self.cfg.runtime.recording
             try:
                 self.recorder = McapRecorder(self.record_path, chunk_size=rc.chunk_size, flush_interval=rc.flush_interval)
-            except OSError as e:
-                log.error("cannot record to %s: %s (continuing without a recording)", self.record_path, e)
-                self.recorder = None
+            except OSError as e:  # unwritable log directory: the vehicle still runs, without a recording
+                self.recorder = McapRecorder.unavailable(self.record_path, e)
+                self._recording_failed()
         if self.use_zenoh:
             from onboard.bus import Bus
             self.bus = await Bus.open(self.cfg.runtime.zenoh, self.vehicle.vehicle.id)
@@ -621,6 +637,8 @@ class Daemon:
                                "driver_crashes": self.stats.driver_crashes,
                                "safety": self.safety.state(), "mission": self.mission.state(),
                                "health": {n: d.health().to_dict() for n, d in self.drivers.items()}}
+        if self.recorder is not None:
+            out["recording"] = self.recorder.stats()
         if nav is not None:
             out["nav"] = nav.to_json()
         if self.sim is not None:

@@ -197,6 +197,12 @@ class Snapshot:
                                                 "current_a": (e.get("last_status") or {}).get("current_a")}
                                              for k, e in (esc.get("escs") or {}).items()},
             "mission": L.get("mission/state"),
+            # the daemon's MCAP recording (health/recording): a full disk or an unwritable
+            # directory shows here, with the count of messages not recorded
+            "recording": None if "health/recording" not in L else {
+                "healthy": bool(L["health/recording"].get("healthy")), "state": L["health/recording"].get("state"),
+                "not_recorded": (L["health/recording"].get("counters") or {}).get("not_recorded"),
+                "error": L["health/recording"].get("last_error"), "path": L["health/recording"].get("path")},
             "control": None if "control/state" not in L else {"controller": L["control/state"].get("controller"),
                                                               "wrench": L["control/state"].get("wrench"),
                                                               "note": L["control/state"].get("note")},
@@ -318,6 +324,9 @@ def render(snap: dict):
         ctl = v.get("control") or {}
         title = (f"[bold]{vid}[/bold]  controller={ctl.get('controller', '-')}  last msg {v['age_s']:.2f} s ago  "
                  f"{'ALL HEALTHY' if v.get('all_healthy') else 'degraded'}")
+        rec = v.get("recording")
+        if rec and not rec["healthy"]:
+            title += f"  [red]RECORDING FAILED ({rec['not_recorded']} not recorded): {rec['error']}[/red]"
         panels.append(Panel(Group(Columns(parts[:2]), Columns(parts[2:4]), Columns(parts[4:6])), title=title))
     return Group(*panels)
 
