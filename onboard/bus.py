@@ -61,11 +61,20 @@ def open_session(cfg: ZenohConfig):
     return zenoh.open(zc)
 
 
+def access_control_enabled(cfg: ZenohConfig) -> bool:
+    if not cfg.extra_json5:
+        return False
+    return bool((json.loads(cfg.extra_json5).get("access_control") or {}).get("enabled"))
+
+
 class Bus:
     """One zenoh session for one vehicle's key space ``auv/<vehicle_id>/``."""
 
-    def __init__(self, session, vehicle_id: str, loop: asyncio.AbstractEventLoop | None = None):
+    def __init__(self, session, vehicle_id: str, loop: asyncio.AbstractEventLoop | None = None,
+                 bound_only: bool = False):
         self.session = session
+        # with access control on, commands are accepted on ``cmd/<kind>/by/<identity>`` only
+        self.bound_only = bound_only
         self.prefix = f"auv/{vehicle_id}"
         self.loop = loop or asyncio.get_event_loop()
         self.recorder: Callable[[str, dict], None] | None = None
@@ -80,7 +89,7 @@ class Bus:
     async def open(cls, cfg: ZenohConfig, vehicle_id: str) -> "Bus":
         loop = asyncio.get_running_loop()
         session = await loop.run_in_executor(None, open_session, cfg)
-        return cls(session, vehicle_id, loop)
+        return cls(session, vehicle_id, loop, bound_only=access_control_enabled(cfg))
 
     def key(self, suffix: str) -> str:
         return f"{self.prefix}/{suffix}"
@@ -104,20 +113,43 @@ class Bus:
 
     # ---- in ----------------------------------------------------------------------------------
 
+    def _keys(self, suffix: str) -> list[tuple[str, bool]]:
+        """(key, bound) to declare. A command is also declared on ``<key>/by/*``: the last chunk
+        is the sender's identity, which the vehicle's ACL ties to its certificate (zenoh gives the
+        application no peer identity per sample), so ``source`` must be that identity."""
+        key = self.key(suffix)
+        if not suffix.startswith("cmd/"):
+            return [(key, False)]
+        return ([] if self.bound_only else [(key, False)]) + [(f"{key}/by/*", True)]
+
+    @staticmethod
+    def _bind(msg, key_expr: str) -> str | None:
+        """The reason to refuse ``msg`` received on a bound key, else None (``source`` checked)."""
+        identity = key_expr.rsplit("/", 1)[1]
+        if not identity or "*" in identity or "$" in identity:
+            return f"no identity in {key_expr}"
+        src = getattr(msg, "source", None)
+        if src is not None and src != identity and not src.startswith(identity + "/"):
+            return f"source {src!r} is not the sender's identity {identity!r}"
+        return None
+
     def subscribe(self, suffix: str, typ: type, handler: Callable[[Any], None]) -> None:
         """Decode each sample as ``typ`` (a msgspec Struct) and call ``handler`` on the loop."""
         dec = msgspec.json.Decoder(typ)
-        key = self.key(suffix)
+        for key, bound in self._keys(suffix):
+            def on_sample(sample, bound=bound) -> None:
+                try:
+                    msg = dec.decode(sample.payload.to_bytes())
+                except (msgspec.ValidationError, msgspec.DecodeError) as e:
+                    self._reject(suffix, str(e))
+                    return
+                why = self._bind(msg, str(sample.key_expr)) if bound else None
+                if why:
+                    self._reject(suffix, why)
+                    return
+                self.loop.call_soon_threadsafe(self._deliver, handler, msg, suffix)
 
-        def on_sample(sample) -> None:
-            try:
-                msg = dec.decode(sample.payload.to_bytes())
-            except (msgspec.ValidationError, msgspec.DecodeError) as e:
-                self._reject(suffix, str(e))
-                return
-            self.loop.call_soon_threadsafe(self._deliver, handler, msg, suffix)
-
-        self._decls.append(self.session.declare_subscriber(key, on_sample))
+            self._decls.append(self.session.declare_subscriber(key, on_sample))
 
     def _deliver(self, handler, msg, suffix) -> None:
         try:
@@ -137,24 +169,33 @@ class Bus:
                   timeout: float = 2.0) -> None:
         """A command endpoint: the reply is the handler's result (an acknowledgement dict)."""
         dec = msgspec.json.Decoder(typ)
-        key = self.key(suffix)
+        for decl, bound in self._keys(suffix):
+            def on_query(query, decl=decl, bound=bound) -> None:
+                # replies go on the query's own key (the declared one may be a wildcard)
+                key = str(query.key_expr) if bound else decl
+                if "*" in key:
+                    self._reject(suffix, f"wildcard command query {key}")
+                    return
+                try:
+                    raw = query.payload.to_bytes() if query.payload is not None else b"{}"
+                    msg = dec.decode(raw)
+                except (msgspec.ValidationError, msgspec.DecodeError) as e:
+                    self._reject(suffix, str(e))
+                    query.reply(key, _enc.encode({"ok": False, "error": f"invalid: {e}"}))
+                    return
+                why = self._bind(msg, key) if bound else None
+                if why:
+                    self._reject(suffix, why)
+                    query.reply(key, _enc.encode({"ok": False, "error": why}))
+                    return
+                fut = asyncio.run_coroutine_threadsafe(self._run_handler(handler, msg), self.loop)
+                try:
+                    ack = fut.result(timeout)
+                except Exception as e:
+                    ack = {"ok": False, "error": f"{type(e).__name__}: {e}"}
+                query.reply(key, _enc.encode(ack))
 
-        def on_query(query) -> None:
-            try:
-                raw = query.payload.to_bytes() if query.payload is not None else b"{}"
-                msg = dec.decode(raw)
-            except (msgspec.ValidationError, msgspec.DecodeError) as e:
-                self._reject(suffix, str(e))
-                query.reply(key, _enc.encode({"ok": False, "error": f"invalid: {e}"}))
-                return
-            fut = asyncio.run_coroutine_threadsafe(self._run_handler(handler, msg), self.loop)
-            try:
-                ack = fut.result(timeout)
-            except Exception as e:
-                ack = {"ok": False, "error": f"{type(e).__name__}: {e}"}
-            query.reply(key, _enc.encode(ack))
-
-        self._decls.append(self.session.declare_queryable(key, on_query))
+            self._decls.append(self.session.declare_queryable(decl, on_query))
 
     async def _run_handler(self, handler, msg) -> dict:
         try:

@@ -19,6 +19,12 @@ app.add_typer(config_app, name="config")
 
 DEFAULT_VEHICLE = Path("config/girona500.toml")
 DEFAULT_TANK = Path("config/tank.toml")
+# mTLS for every shore tool that opens zenoh (docs/security.md): add both to a command's
+# parameters and pass them to shore.client.session(..., tls_dir=, identity=)
+TLS_DIR = typer.Option(None, "--tls-dir", envvar="AUV_TLS_DIR",
+                       help="connect with mTLS: directory with ca.pem and <identity>.pem/.key (tls/ endpoints)")
+IDENTITY = typer.Option("shore", "--identity", envvar="AUV_IDENTITY",
+                        help="with --tls-dir: the certificate to present (its CN), e.g. shore or viewer")
 
 
 def _cfg_path(p: Path) -> Path:
@@ -335,6 +341,8 @@ def tune(
     apply: bool = typer.Option(False, "--apply", help="send the gains to a running daemon over zenoh"),
     connect: str = typer.Option("tcp/127.0.0.1:7447", help="zenoh endpoint of the daemon (with --apply)"),
     vehicle_id: Optional[str] = typer.Option(None, "--vehicle-id"),
+    tls_dir: Optional[Path] = TLS_DIR,
+    identity: str = IDENTITY,
 ) -> None:
     """Print the default gains derived from the linearised vehicle model (and their predicted
     step response); --apply sends them to a running daemon."""
@@ -358,7 +366,10 @@ def tune(
 
         from shore.client import apply_gains
         vid = vehicle_id or cfg.vehicle.vehicle.id
-        ok = asyncio.run(apply_gains(connect, vid, g))
+        try:
+            ok = asyncio.run(apply_gains(connect, vid, g, tls_dir=tls_dir, identity=identity))
+        except Exception as err:  # bad certificates, refused handshake
+            _fail(f"tune --apply: {err}", 1)
         typer.echo(f"applied {ok} gain sets to auv/{vid}")
         raise typer.Exit(0 if ok else 1)
 
@@ -413,6 +424,8 @@ def monitor(
     as_json: bool = typer.Option(False, "--json", help="with --once: JSON output"),
     wait: float = typer.Option(2.0, "--wait", help="seconds to collect with --once"),
     window: float = typer.Option(2.0, "--window", help="sliding window for message rates, s"),
+    tls_dir: Optional[Path] = TLS_DIR,
+    identity: str = IDENTITY,
 ) -> None:
     """Live dashboard of every vehicle on the zenoh network (exit 1 with --once if none was seen)."""
     from shore.monitor import main as run_monitor
@@ -421,7 +434,7 @@ def monitor(
         raise typer.BadParameter("--wait must be >= 0 and --window > 0")
     try:
         rc = run_monitor(list(connect or [_DEFAULT_CONNECT]), vehicle, once=once, as_json=as_json, wait=wait,
-                         window=window)
+                         window=window, tls_dir=tls_dir, identity=identity)
     except Exception as err:  # zenoh errors: bad endpoint
         _fail(f"monitor: {err}")
     raise typer.Exit(rc)
@@ -440,6 +453,8 @@ def joystick(
     max_yaw: float = typer.Option(0.3, "--max-yaw", help="rad/s"),
     gamepad: bool = typer.Option(False, "--gamepad", help="use a gamepad (needs pygame, not a dependency)"),
     timeout: float = typer.Option(3.0, "--timeout", help="seconds to wait for an acknowledgement"),
+    tls_dir: Optional[Path] = TLS_DIR,
+    identity: str = IDENTITY,
 ) -> None:
     """Keyboard (or gamepad) teleoperation: w/s surge, a/d yaw, r/f heave, q/e sway, space stop,
     enter resume, x quit. --stop / --resume send one command and print the acknowledgement."""
@@ -451,7 +466,8 @@ def joystick(
         raise typer.BadParameter("--rate must be in (0, 100] Hz")
     if stop or resume:
         try:
-            rc = js.one_command(connect, vehicle, "stop" if stop else "resume", timeout=timeout)
+            rc = js.one_command(connect, vehicle, "stop" if stop else "resume", timeout=timeout, tls_dir=tls_dir,
+                                identity=identity)
         except Exception as err:
             _fail(f"joystick: {err}", 1)
         raise typer.Exit(rc)
@@ -459,7 +475,7 @@ def joystick(
     if any(v < 0 for v in limits.values()):
         raise typer.BadParameter("--max-* limits must be >= 0")
     try:
-        rc = js.interactive(connect, vehicle, rate, limits, gamepad=gamepad)
+        rc = js.interactive(connect, vehicle, rate, limits, gamepad=gamepad, tls_dir=tls_dir, identity=identity)
     except Exception as err:  # zenoh: the vehicle is not reachable
         _fail(f"joystick: {err}", 1)
     raise typer.Exit(rc)
@@ -475,6 +491,8 @@ def replay(
     wait_subscriber: float = typer.Option(5.0, "--wait-subscriber",
                                           help="wait up to this many seconds for a subscriber before starting"),
     loop: bool = typer.Option(False, "--loop", help="repeat until interrupted"),
+    tls_dir: Optional[Path] = TLS_DIR,
+    identity: str = IDENTITY,
 ) -> None:
     """Republish a recording on its topics at the recorded pace (so `auv monitor` works on it)."""
     from shore.replay import replay as run_replay
@@ -487,9 +505,12 @@ def replay(
         listen = ["tcp/127.0.0.1:7447"]
     try:
         st = run_replay(path, speed=speed, connect=list(connect or []), listen=list(listen or []),
-                        vehicle_id=vehicle_id, wait_subscriber=wait_subscriber, loop=loop)
+                        vehicle_id=vehicle_id, wait_subscriber=wait_subscriber, loop=loop, tls_dir=tls_dir,
+                        identity=identity)
     except KeyboardInterrupt:
         raise typer.Exit(130)
+    except Exception as err:  # zenoh or certificate errors
+        _fail(f"replay: {err}", 1)
     typer.echo(json.dumps(st))
 
 

@@ -5,8 +5,10 @@ The vehicle listens on ``tls/...`` only, requires a client certificate signed by
 with ``default_permission: "deny"``:
 
 * **commanding shore identities** (``shore_identities``) may ``put``/``delete``/``query``
-  ``auv/<id>/cmd/**`` (joystick and heartbeat are puts, stop/resume/setpoint/gains/mission/
-  safety_reset are queries) and receive the replies (acknowledgements);
+  ``auv/<id>/cmd/<kind>/by/<their own CN>`` (joystick and heartbeat are puts, stop/resume/
+  setpoint/gains/mission/safety_reset are queries) and receive the replies (acknowledgements).
+  zenoh does not tell the application which certificate sent a sample, so the identity travels
+  in the key and the ACL makes it true; the daemon then requires ``source`` to be that identity;
 * **every authenticated identity** (shore and ``observer_identities``) may subscribe to the
   telemetry ``auv/<id>/**`` and receives the vehicle's puts (and its subscriber / queryable
   declarations, without which zenoh never matches publishers and subscribers);
@@ -65,6 +67,11 @@ def _ids(xs: Iterable[str]) -> list[str]:
     return out
 
 
+def bound_cmd_key(vehicle_id: str, identity: str) -> str:
+    """Every command kind, sent by ``identity`` (``shore.client`` appends ``/by/<identity>``)."""
+    return f"auv/{vehicle_id}/cmd/*/by/{identity}"
+
+
 def vehicle_acl(vehicle_id: str, shore_identities: Iterable[str] = ("shore",),
                 observer_identities: Iterable[str] = ()) -> dict[str, Any]:
     """The ``access_control`` section for the vehicle (listener) side."""
@@ -76,11 +83,6 @@ def vehicle_acl(vehicle_id: str, shore_identities: Iterable[str] = ("shore",),
         raise SecurityConfigError(f"invalid vehicle id {vehicle_id!r}")
     root, cmd = f"auv/{vehicle_id}/**", f"auv/{vehicle_id}/cmd/**"
     rules = [
-        # commands in, acknowledgements out: commanding identities only
-        {"id": "cmd_in", "messages": CMD_MESSAGES, "flows": ["ingress"], "permission": "allow",
-         "key_exprs": [cmd]},
-        {"id": "cmd_reply", "messages": ["reply"], "flows": ["egress"], "permission": "allow",
-         "key_exprs": [cmd]},
         # telemetry: any authenticated identity may subscribe and receives the vehicle's puts;
         # the vehicle's own declarations must go out or nothing is ever matched.
         {"id": "telemetry_sub", "messages": ["declare_subscriber"], "flows": ["ingress"], "permission": "allow",
@@ -92,8 +94,18 @@ def vehicle_acl(vehicle_id: str, shore_identities: Iterable[str] = ("shore",),
         {"id": "cmd_hidden", "messages": ["put", "delete"], "flows": ["egress"], "permission": "deny",
          "key_exprs": [cmd]},
     ]
-    subjects = [{"id": "commanders", "cert_common_names": shores}]
-    policies = [{"rules": ["cmd_in", "cmd_reply", "telemetry_sub", "telemetry_out"], "subjects": ["commanders"]}]
+    subjects, policies = [], []
+    for cn in shores:
+        # commands in, acknowledgements out: each commander on its own ``by/<CN>`` keys only,
+        # so the daemon knows who sent a command (Bus._bind) and nobody can speak for another
+        own = bound_cmd_key(vehicle_id, cn)
+        rules += [{"id": f"cmd_in:{cn}", "messages": CMD_MESSAGES, "flows": ["ingress"], "permission": "allow",
+                   "key_exprs": [own]},
+                  {"id": f"cmd_reply:{cn}", "messages": ["reply"], "flows": ["egress"], "permission": "allow",
+                   "key_exprs": [own]}]
+        subjects.append({"id": f"commander:{cn}", "cert_common_names": [cn]})
+        policies.append({"rules": [f"cmd_in:{cn}", f"cmd_reply:{cn}", "telemetry_sub", "telemetry_out"],
+                         "subjects": [f"commander:{cn}"]})
     if observers:
         subjects.append({"id": "observers", "cert_common_names": observers})
         policies.append({"rules": ["telemetry_sub", "telemetry_out", "cmd_hidden"], "subjects": ["observers"]})

@@ -1,5 +1,6 @@
-"""Shore side of the zenoh link: commands with sequence numbers and time stamps, waiting for
-the vehicle's acknowledgement. Speaks zenoh only; imports nothing of the onboard runtime."""
+"""Shore side of the zenoh link: sessions (plain or mTLS), commands with sequence numbers and
+time stamps, waiting for the vehicle's acknowledgement. Speaks zenoh only; imports nothing of
+the onboard runtime (``onboard.security`` builds config fragments from file paths, nothing more)."""
 
 from __future__ import annotations
 
@@ -14,25 +15,82 @@ from common.jsonenc import encoder as _enc
 _last_seq = 0
 
 
-def session(connect: str, mode: str = "client"):
+def zenoh_config(connect=(), listen=(), mode: str = "client", *, tls_dir=None,
+                 identity: str | None = None) -> dict:
+    """The zenoh config of every shore tool: explicit endpoints, scouting off, and with
+    ``tls_dir`` mutual TLS presenting ``<tls_dir>/<identity>.pem`` (docs/security.md). A tool that
+    listens (``auv replay --listen``) presents the same certificate and requires one back."""
+    connect = [connect] if isinstance(connect, str) else list(connect)
+    listen = [listen] if isinstance(listen, str) else list(listen)
+    cfg: dict = {"mode": mode, "connect": {"endpoints": connect},
+                 "scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": False}}}
+    if mode != "client":
+        cfg["listen"] = {"endpoints": listen}
+    if tls_dir is not None:
+        from onboard.security import SecurityConfigError, shore_config  # paths and checks only
+
+        if not identity:
+            raise SecurityConfigError("--tls-dir needs --identity (the certificate's name)")
+        plain = [e for e in listen if not e.startswith("tls/")]
+        if plain:
+            raise SecurityConfigError(f"with --tls-dir every listen endpoint must be tls/...: {plain}")
+        tls = shore_config(tls_dir, identity, connect)["transport"]["link"]["tls"]
+        if listen:
+            tls = {**tls, "listen_certificate": tls["connect_certificate"],
+                   "listen_private_key": tls["connect_private_key"]}
+        cfg["transport"] = {"link": {"tls": tls}}
+    return cfg
+
+
+class ShoreSession:
+    """A zenoh session and the identity it authenticated as (``None``: plain TCP, no identity).
+
+    With an identity, commands go to ``<key>/by/<identity>``: the vehicle's access control lets
+    each certificate use its own ``by/<CN>`` keys only, and the daemon requires the command's
+    ``source`` to be that identity (or ``<identity>/<role>``). Everything else is the zenoh
+    session's own API."""
+
+    def __init__(self, session, identity: str | None = None):
+        self._session = session
+        self.identity = identity
+
+    def __getattr__(self, name):
+        return getattr(self._session, name)
+
+    def cmd_key(self, key: str) -> str:
+        return f"{key}/by/{self.identity}" if self.identity else key
+
+    def stamp(self, payload: dict) -> dict:
+        return stamp(payload, identity=self.identity)
+
+
+def session(connect, mode: str = "client", *, listen=(), tls_dir=None, identity: str | None = None) -> ShoreSession:
+    """The one way shore tools open zenoh (``auv monitor``, ``joystick``, ``replay``, ``tune
+    --apply``, ``fault``...): pass the CLI's ``--tls-dir`` / ``--identity`` straight through."""
     import zenoh
 
-    cfg = {"mode": mode, "connect": {"endpoints": [connect]},
-           "scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": False}}}
-    if mode != "client":
-        cfg["listen"] = {"endpoints": []}
-    return zenoh.open(zenoh.Config.from_json5(json.dumps(cfg)))
+    cfg = zenoh_config(connect, listen, mode, tls_dir=tls_dir, identity=identity)
+    return ShoreSession(zenoh.open(zenoh.Config.from_json5(json.dumps(cfg))),
+                        identity if tls_dir is not None else None)
 
 
-def stamp(payload: dict, source: str | None = None) -> dict:
+def stamp(payload: dict, source: str | None = None, identity: str | None = None) -> dict:
+    """``seq``, ``t`` and ``source``; with an authenticated ``identity`` the source is that
+    identity, or ``<identity>/<role>`` for a role such as ``joystick``."""
     global _last_seq
     _last_seq = max(_last_seq + 1, time.time_ns() // 1000)
-    return {"seq": _last_seq, "t": time.time(), "source": source or "shore", **payload}
+    src = payload.get("source") or source or identity or "shore"
+    if identity and src != identity and not src.startswith(identity + "/"):
+        src = f"{identity}/{src}"
+    return {"seq": _last_seq, "t": time.time(), **payload, "source": src}
 
 
 def command_sync(sess, key: str, payload: dict, timeout: float = 3.0) -> list[dict]:
+    identity = getattr(sess, "identity", None)
+    if identity:
+        key = f"{key}/by/{identity}"
     out = []
-    for rep in sess.get(key, payload=_enc.encode(stamp(payload)), timeout=timeout):
+    for rep in sess.get(key, payload=_enc.encode(stamp(payload, identity=identity)), timeout=timeout):
         if rep.ok is not None:
             out.append(json.loads(rep.ok.payload.to_bytes()))
     return out
@@ -42,9 +100,10 @@ async def command(sess, key: str, payload: dict, timeout: float = 3.0) -> list[d
     return await asyncio.get_running_loop().run_in_executor(None, command_sync, sess, key, payload, timeout)
 
 
-async def apply_gains(connect: str, vehicle_id: str, gains) -> int:
+async def apply_gains(connect: str, vehicle_id: str, gains, tls_dir=None, identity: str | None = None) -> int:
     """Send every loop/DoF gain set; returns how many the vehicle acknowledged."""
-    s = await asyncio.get_running_loop().run_in_executor(None, session, connect)
+    s = await asyncio.get_running_loop().run_in_executor(
+        None, lambda: session(connect, tls_dir=tls_dir, identity=identity))
     ok = 0
     try:
         for loop in ("velocity", "pose", "position"):

@@ -29,11 +29,12 @@ AXES4 = ("surge", "sway", "heave", "yaw")
 STEPS = 5
 
 
-def one_command(connect: str, vehicle: str, which: str, timeout: float = 3.0) -> int:
+def one_command(connect: str, vehicle: str, which: str, timeout: float = 3.0, tls_dir=None,
+                identity: str | None = None) -> int:
     """Send cmd/stop or cmd/resume; print the acknowledgement(s) as JSON; 0 if acknowledged."""
     if which not in ("stop", "resume"):
         raise ValueError(which)
-    s = session(connect)
+    s = session(connect, tls_dir=tls_dir, identity=identity)
     try:
         acks = command_sync(s, f"auv/{vehicle}/cmd/{which}", {"source": "joystick"}, timeout=timeout)
     finally:
@@ -91,11 +92,12 @@ class Teleop:
 class Link:
     """The zenoh side: joystick puts at ``rate``, heartbeat at 1 Hz, arbiter state, queries."""
 
-    def __init__(self, connect: str, vehicle: str, teleop: Teleop, rate: float):
+    def __init__(self, connect: str, vehicle: str, teleop: Teleop, rate: float, tls_dir=None,
+                 identity: str | None = None):
         self.vehicle = vehicle
         self.teleop = teleop
         self.rate = rate
-        self.sess = session(connect)
+        self.sess = session(connect, tls_dir=tls_dir, identity=identity)
         self.prefix = f"auv/{vehicle}"
         self.arbiter: dict | None = None
         self.arbiter_rx: float | None = None
@@ -104,8 +106,8 @@ class Link:
         self.errors = 0
         self._stop = threading.Event()
         self._pool = ThreadPoolExecutor(1)
-        self._joy = self.sess.declare_publisher(f"{self.prefix}/cmd/joystick")
-        self._hb = self.sess.declare_publisher(f"{self.prefix}/cmd/heartbeat")
+        self._joy = self.sess.declare_publisher(self.sess.cmd_key(f"{self.prefix}/cmd/joystick"))
+        self._hb = self.sess.declare_publisher(self.sess.cmd_key(f"{self.prefix}/cmd/heartbeat"))
         self._sub = self.sess.declare_subscriber(f"{self.prefix}/arbiter/state", self._on_arbiter)
         self._thread = threading.Thread(target=self._send_loop, name="joystick-send", daemon=True)
         self._thread.start()
@@ -123,11 +125,11 @@ class Link:
         last_hb = -1e9
         while not self._stop.is_set():
             try:
-                self._joy.put(_enc.encode(self.teleop.message()))
+                self._joy.put(_enc.encode(self.sess.stamp(self.teleop.message())))
                 self.sent += 1
                 now = time.perf_counter()
                 if now - last_hb >= 1.0:
-                    self._hb.put(_enc.encode(stamp({"source": "joystick"})))
+                    self._hb.put(_enc.encode(self.sess.stamp({"source": "joystick"})))
                     last_hb = now
             except Exception:
                 self.errors += 1
@@ -160,7 +162,7 @@ class Link:
         self._stop.set()
         self._thread.join(timeout=2.0)
         try:
-            self._joy.put(_enc.encode(self.teleop.message()))  # a last zero request
+            self._joy.put(_enc.encode(self.sess.stamp(self.teleop.message())))  # a last zero request
         except Exception:
             pass
         self._pool.shutdown(wait=True)
@@ -256,7 +258,8 @@ def _gamepad_loop(link: Link, teleop: Teleop) -> int:
     return 0
 
 
-def interactive(connect: str, vehicle: str, rate: float, limits: dict[str, float], gamepad: bool = False) -> int:
+def interactive(connect: str, vehicle: str, rate: float, limits: dict[str, float], gamepad: bool = False,
+                tls_dir=None, identity: str | None = None) -> int:
     teleop = Teleop(limits)
     if gamepad:
         try:
@@ -268,7 +271,7 @@ def interactive(connect: str, vehicle: str, rate: float, limits: dict[str, float
     elif not sys.stdin.isatty():
         print("auv: error: keyboard teleoperation needs a terminal (or use --stop / --resume)", file=sys.stderr)
         return 2
-    link = Link(connect, vehicle, teleop, rate)
+    link = Link(connect, vehicle, teleop, rate, tls_dir=tls_dir, identity=identity)
     try:
         if gamepad:
             return _gamepad_loop(link, teleop)

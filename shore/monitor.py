@@ -24,17 +24,14 @@ AXES = ("surge", "sway", "heave", "roll", "pitch", "yaw")
 MAX_EVENTS = 10
 
 
-def open_session(connect: Iterable[str] = (), listen: Iterable[str] = (), mode: str = "peer"):
-    """A zenoh session with explicit endpoints and scouting off. Peer mode, so that several
-    ``connect`` endpoints (one per vehicle) can be used at once; a peer whose target is not up yet
-    keeps retrying."""
-    import zenoh
+def open_session(connect: Iterable[str] = (), listen: Iterable[str] = (), mode: str = "peer", *,
+                 tls_dir=None, identity: str | None = None):
+    """A zenoh session with explicit endpoints and scouting off (mTLS with ``tls_dir``). Peer
+    mode, so that several ``connect`` endpoints (one per vehicle) can be used at once; a peer
+    whose target is not up yet keeps retrying."""
+    from shore.client import session
 
-    cfg: dict[str, Any] = {"mode": mode, "connect": {"endpoints": list(connect)},
-                           "scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": False}}}
-    if mode != "client":
-        cfg["listen"] = {"endpoints": list(listen)}
-    return zenoh.open(zenoh.Config.from_json5(json.dumps(cfg)))
+    return session(list(connect), mode, listen=list(listen), tls_dir=tls_dir, identity=identity)
 
 
 class _Vehicle:
@@ -214,9 +211,10 @@ class Snapshot:
 # --------------------------------------------------------------------------- collection
 
 
-def collect(connect: Iterable[str], vehicle: str | None = None, wait: float = 2.0, window: float = 2.0) -> dict:
+def collect(connect: Iterable[str], vehicle: str | None = None, wait: float = 2.0, window: float = 2.0,
+            tls_dir=None, identity: str | None = None) -> dict:
     """Open a session, subscribe for ``wait`` seconds and return one snapshot."""
-    sess = open_session(connect)
+    sess = open_session(connect, tls_dir=tls_dir, identity=identity)
     try:
         snap = Snapshot(vehicle, window=window)
         snap.attach(sess)
@@ -331,11 +329,12 @@ def render(snap: dict):
     return Group(*panels)
 
 
-def run_dashboard(connect: list[str], vehicle: str | None, rate_hz: float = 4.0, window: float = 2.0) -> int:
+def run_dashboard(connect: list[str], vehicle: str | None, rate_hz: float = 4.0, window: float = 2.0,
+                  tls_dir=None, identity: str | None = None) -> int:
     from rich.console import Console
     from rich.live import Live
 
-    sess = open_session(connect)
+    sess = open_session(connect, tls_dir=tls_dir, identity=identity)
     snap = Snapshot(vehicle, window=window)
     snap.attach(sess)
     try:
@@ -352,16 +351,16 @@ def run_dashboard(connect: list[str], vehicle: str | None, rate_hz: float = 4.0,
 
 
 def main(connect: list[str], vehicle: str | None = None, once: bool = False, as_json: bool = False,
-         wait: float = 2.0, window: float = 2.0) -> int:
+         wait: float = 2.0, window: float = 2.0, tls_dir=None, identity: str | None = None) -> int:
     if once:
-        snap = collect(connect, vehicle, wait, window)
+        snap = collect(connect, vehicle, wait, window, tls_dir=tls_dir, identity=identity)
         if as_json:
             print(json.dumps(snap, default=str))
         else:
             from rich.console import Console
             Console().print(render(snap))
         return 0 if snap["vehicles"] else 1
-    return run_dashboard(connect, vehicle, window=window)
+    return run_dashboard(connect, vehicle, window=window, tls_dir=tls_dir, identity=identity)
 
 
 __all__ = ["Snapshot", "collect", "render", "open_session", "main"]

@@ -83,7 +83,7 @@ class Vehicle:
         self._decls = [
             self.session.declare_subscriber(f"auv/{VID}/cmd/**",
                                             lambda s: self.cmds.append((str(s.key_expr), s.payload.to_bytes()))),
-            self.session.declare_queryable(f"auv/{VID}/cmd/stop", self._on_stop),
+            self.session.declare_queryable(f"auv/{VID}/cmd/stop/by/*", self._on_stop),  # as Bus declares it
         ]
         self.pub = self.session.declare_publisher(f"auv/{VID}/nav/state")
         self._run = threading.Event()
@@ -93,7 +93,7 @@ class Vehicle:
 
     def _on_stop(self, q) -> None:
         self.queries.append(str(q.key_expr))
-        q.reply(f"auv/{VID}/cmd/stop", json.dumps({"ok": True, "stopped": True}).encode())
+        q.reply(str(q.key_expr), json.dumps({"ok": True, "stopped": True}).encode())
 
     def _telemetry(self) -> None:
         n = 0
@@ -117,16 +117,19 @@ def vehicle(cert_dir):
     v.close()
 
 
-def exercise(sess, vehicle: Vehicle, settle: float = 1.0) -> dict:
-    """Subscribe to telemetry, put a joystick command, query cmd/stop: what got through."""
+def exercise(sess, vehicle: Vehicle, settle: float = 1.0, by: str | None = "shore") -> dict:
+    """Subscribe to telemetry, put a joystick command, query cmd/stop (on the keys bound to the
+    identity ``by``, or the plain keys with ``by=None``): what got through."""
     tel: list[bytes] = []
     sub = sess.declare_subscriber(f"auv/{VID}/**", lambda s: tel.append(s.payload.to_bytes()))
+    suffix = f"/by/{by}" if by else ""
     try:
         wait_for(lambda: len(tel) >= 3, settle)
         n0 = len(vehicle.cmds)
-        sess.put(f"auv/{VID}/cmd/joystick", b'{"seq": 1, "surge": 0.2}')
+        sess.put(f"auv/{VID}/cmd/joystick{suffix}", b'{"seq": 1, "surge": 0.2}')
         replies = [json.loads(r.ok.payload.to_bytes())
-                   for r in sess.get(f"auv/{VID}/cmd/stop", payload=b'{"seq": 2}', timeout=1.5) if r.ok is not None]
+                   for r in sess.get(f"auv/{VID}/cmd/stop{suffix}", payload=b'{"seq": 2}', timeout=1.5)
+                   if r.ok is not None]
         time.sleep(0.3)
         return {"telemetry": len(tel), "cmds": vehicle.cmds[n0:], "replies": replies}
     finally:
@@ -181,11 +184,15 @@ def test_fragments(cert_dir):
     acl = v["access_control"]
     assert acl["enabled"] and acl["default_permission"] == "deny"
     subj = {s["id"]: s["cert_common_names"] for s in acl["subjects"]}
-    assert subj == {"commanders": ["shore"], "observers": ["viewer"]}
+    assert subj == {"commander:shore": ["shore"], "observers": ["viewer"]}
     rules = {r["id"]: r for r in acl["rules"]}
     obs_rules = next(p["rules"] for p in acl["policies"] if p["subjects"] == ["observers"])
-    assert "cmd_in" not in obs_rules and "telemetry_sub" in obs_rules
-    assert rules["cmd_in"]["key_exprs"] == [f"auv/{VID}/cmd/**"]
+    assert not any(r.startswith("cmd_in") for r in obs_rules) and "telemetry_sub" in obs_rules
+    # a commander may command on its own identity's keys only
+    assert rules["cmd_in:shore"]["key_exprs"] == [f"auv/{VID}/cmd/*/by/shore"]
+    two = vehicle_acl(VID, ("shore", "shore2"))
+    pol = {p["subjects"][0]: p["rules"] for p in two["policies"]}
+    assert "cmd_in:shore2" in pol["commander:shore2"] and "cmd_in:shore" not in pol["commander:shore2"]
     s = json.loads(shore_zenoh_json5(cert_dir, "viewer", "tls/127.0.0.1:7447"))
     assert s["transport"]["link"]["tls"]["enable_mtls"] is True   # else the certificate is not sent
     # paths only: no key material in either fragment
@@ -251,28 +258,33 @@ def test_b_shore_commands_delivered(cert_dir, vehicle):
     s = shore_session(cert_dir, "shore", vehicle.ep)
     try:
         r = exercise(s, vehicle)
+        # the same certificate speaking for another identity, or on the plain keys: nothing
+        others = [exercise(s, vehicle, settle=0.3, by=by) for by in ("viewer", "shore2", None)]
     finally:
         s.close()
     assert r["telemetry"] >= 3
-    assert [k for k, _ in r["cmds"]] == [f"auv/{VID}/cmd/joystick"]
+    assert [k for k, _ in r["cmds"]] == [f"auv/{VID}/cmd/joystick/by/shore"]
     assert r["replies"] == [{"ok": True, "stopped": True}]
-    assert vehicle.queries == [f"auv/{VID}/cmd/stop"]
+    assert vehicle.queries == [f"auv/{VID}/cmd/stop/by/shore"]
+    assert all(o["cmds"] == [] and o["replies"] == [] for o in others), others
 
 
 def test_c_observer_reads_but_cannot_command(cert_dir, vehicle):
     s = shore_session(cert_dir, "viewer", vehicle.ep)
     try:
-        r = exercise(s, vehicle)
+        r = exercise(s, vehicle, by="viewer")
+        assert exercise(s, vehicle, settle=0.3, by="shore")["replies"] == []
+        assert exercise(s, vehicle, settle=0.3, by=None)["replies"] == []
         # the fleet-wide subscription of `auv monitor` (no --vehicle) works too
         tel: list[bytes] = []
         sub = s.declare_subscriber("auv/*/**", lambda smp: tel.append(smp.payload.to_bytes()))
         assert wait_for(lambda: len(tel) >= 3, 3.0)
         sub.undeclare()
         # a second attempt with a declared publisher, and other command keys: still nothing
-        pub = s.declare_publisher(f"auv/{VID}/cmd/joystick")
+        pub = s.declare_publisher(f"auv/{VID}/cmd/joystick/by/viewer")
         for i in range(5):
             pub.put(json.dumps({"seq": 10 + i}).encode())
-        for k in ("cmd/stop", "cmd/resume", "cmd/mission"):
+        for k in ("cmd/stop/by/viewer", "cmd/resume/by/viewer", "cmd/mission/by/viewer", "cmd/stop"):
             assert list(r_.ok for r_ in s.get(f"auv/{VID}/{k}", timeout=0.5) if r_.ok is not None) == []
         time.sleep(0.3)
         pub.undeclare()
@@ -291,7 +303,7 @@ def test_c2_observer_does_not_see_commands(cert_dir, vehicle):
         sub = viewer.declare_subscriber(f"auv/{VID}/cmd/**", lambda smp: seen.append(str(smp.key_expr)))
         time.sleep(0.5)
         for i in range(5):
-            shore.put(f"auv/{VID}/cmd/joystick", json.dumps({"seq": i}).encode())
+            shore.put(f"auv/{VID}/cmd/joystick/by/shore", json.dumps({"seq": i}).encode())
         assert wait_for(lambda: len(vehicle.cmds) >= 5, 3.0)
         time.sleep(0.3)
         sub.undeclare()
@@ -327,7 +339,9 @@ def test_d_rogue_certificates_rejected(pki, vehicle):
 
 @pytest.mark.slow
 def test_e_real_daemon_viewer_stop_has_no_effect(cert_dir, tmp_path):
-    from shore.client import command_sync, stamp
+    """Through the shore tools' own helper (``shore.client.session`` with ``tls_dir``/``identity``,
+    what ``--tls-dir``/``--identity`` give every CLI) and the CLI itself."""
+    from shore.client import command_sync, session
 
     port = free_port()
     ep = f"tls/127.0.0.1:{port}"
@@ -346,7 +360,7 @@ def test_e_real_daemon_viewer_stop_has_no_effect(cert_dir, tmp_path):
             t_end = time.monotonic() + 25   # daemon start-up: ~5 s idle, >10 s on a loaded machine
             while True:
                 try:
-                    return shore_session(cert_dir, identity, ep)
+                    return session(ep, tls_dir=cert_dir, identity=identity)
                 except Exception:
                     if time.monotonic() > t_end or d.poll() is not None:
                         raise
@@ -363,12 +377,13 @@ def test_e_real_daemon_viewer_stop_has_no_effect(cert_dir, tmp_path):
             shore.declare_subscriber(f"auv/{VID}/arbiter/state", lambda s: arb.append(
                 bool(json.loads(s.payload.to_bytes()).get("stopped")))),
         ]
-        pub = shore.declare_publisher(f"auv/{VID}/cmd/joystick")
+        pub = shore.declare_publisher(shore.cmd_key(f"auv/{VID}/cmd/joystick"))   # .../by/shore
         running.set()
 
         def send():
             while running.is_set():
-                pub.put(json.dumps(stamp({"surge": 0.3, "sway": 0.0, "heave": 0.0, "yaw": 0.0})).encode())
+                pub.put(json.dumps(shore.stamp({"source": "joystick", "surge": 0.3, "sway": 0.0, "heave": 0.0,
+                                                "yaw": 0.0})).encode())
                 time.sleep(0.1)
         th = threading.Thread(target=send, daemon=True)
         th.start()
@@ -393,6 +408,29 @@ def test_e_real_daemon_viewer_stop_has_no_effect(cert_dir, tmp_path):
         assert wait_for(lambda: any(t > t_stop + 0.3 for t, _ in sp) and arb[-1], 3.0)
         after = [m for t, m in sp if t > t_stop + 0.3]
         assert after and max(after) == 0.0, after[:5]
+
+        # the commander claiming another source on its own key: refused by the daemon
+        forged = [json.loads(r.ok.payload.to_bytes()) for r in shore.get(
+            f"auv/{VID}/cmd/resume/by/shore", payload=json.dumps({"seq": 1, "t": 0.0, "source": "viewer"}).encode(),
+            timeout=3.0) if r.ok is not None]
+        assert forged and not forged[0]["ok"] and "not the sender's identity" in forged[0]["error"], forged
+        assert arb[-1]                                   # still stopped
+
+        # the CLI with --tls-dir / --identity: the observer's resume is not acknowledged (exit 1),
+        # the commander's is; the observer's monitor sees the vehicle
+        def auv(*args):
+            return subprocess.run([PY, "-m", "onboard.cli", *args, "--connect", ep, "--tls-dir", str(cert_dir)],
+                                  capture_output=True, text=True, cwd=ROOT, timeout=60)
+        r = auv("joystick", "--resume", "--identity", "viewer", "--timeout", "1.5")
+        assert r.returncode == 1, r.stdout + r.stderr
+        time.sleep(0.5)
+        assert arb[-1]
+        r = auv("joystick", "--resume", "--identity", "shore")
+        assert r.returncode == 0 and json.loads(r.stdout)["ok"], r.stdout + r.stderr
+        assert wait_for(lambda: not arb[-1], 3.0)
+        r = auv("monitor", "--once", "--json", "--wait", "2", "--identity", "viewer")
+        assert r.returncode == 0, r.stdout + r.stderr
+        assert json.loads(r.stdout)["vehicles"][VID]["nav_valid"] is not None
         running.clear()
         th.join(2)
         for s_ in subs:
