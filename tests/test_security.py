@@ -452,3 +452,103 @@ def test_e_real_daemon_viewer_stop_has_no_effect(cert_dir, tmp_path):
     for n in ("shore", "viewer", VID):
         body = "".join((cert_dir / f"{n}.key").read_text().splitlines()[1:-1])
         assert body[:40] not in text          # no key material in the daemon log
+
+
+# ---- (f) secrets stay out of the daemon's output and its recording -------------------------------
+
+@pytest.mark.slow
+def test_f_secrets_never_in_daemon_output_or_mcap(cert_dir, tmp_path):
+    """The daemon runs with mTLS *and* zenoh user/password authentication (its own password in the
+    config, the shore's in the dictionary file), records, takes commands, and sees a client with a
+    wrong password, with ``RUST_LOG=trace`` in its environment. None of the passwords and no key
+    material may appear in its stdout/stderr or anywhere in the MCAP (decoded messages, channels,
+    schemas, and the raw bytes)."""
+    import secrets
+
+    import zenoh
+
+    from common.mcaplog import read_messages
+    from shore.client import ShoreSession, command_sync, zenoh_config
+
+    veh_pw, shore_pw, wrong_pw = (f"pw-{secrets.token_hex(12)}" for _ in range(3))
+    users = tmp_path / "users.txt"
+    users.write_text(f"shore:{shore_pw}\n")
+    os.chmod(users, 0o600)
+    ep = f"tls/127.0.0.1:{free_port()}"
+    frag = json.loads(vehicle_zenoh_json5(cert_dir, VID, ep, ("shore",), ("viewer",)))
+    frag.pop("listen")
+    frag["transport"]["auth"] = {"usrpwd": {"user": VID, "password": veh_pw, "dictionary_file": str(users)}}
+    cfg = tmp_path / "vehicle.toml"
+    cfg.write_text((ROOT / "config" / "girona500.toml").read_text()
+                   + f"\n[runtime]\nenvironment = {json.dumps(str(ROOT / 'config' / 'tank.toml'))}\n\n"
+                   + f"[zenoh]\nmode = \"peer\"\nlisten = [\"{ep}\"]\nextra_json5 = '''{json.dumps(frag)}'''\n")
+    out = tmp_path / "run.mcap"
+    d = subprocess.Popen([PY, "-m", "onboard.cli", "run", "--config", str(cfg), "--emulated", "--out", str(out),
+                          "--duration", "40"], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                         # zenoh's own log prints the whole config, passwords included, at debug level
+                         # once enabled (zenoh.init_log_from_env_or); the daemon never enables it, so
+                         # RUST_LOG alone changes nothing
+                         env={**os.environ, "RUST_LOG": "trace"})
+
+    def client(password: str):
+        c = zenoh_config(ep, tls_dir=cert_dir, identity="shore")
+        c["transport"]["auth"] = {"usrpwd": {"user": "shore", "password": password}}
+        return ShoreSession(zenoh.open(zenoh.Config.from_json5(json.dumps(c))), "shore")
+
+    acks = {}
+    try:
+        t_end = time.monotonic() + 30
+        while True:
+            try:
+                s = client(shore_pw)
+                break
+            except Exception:
+                assert time.monotonic() < t_end and d.poll() is None, "cannot connect with the right password"
+                time.sleep(0.3)
+        try:
+            t_end = time.monotonic() + 20
+            while not acks.get("mission") and time.monotonic() < t_end:
+                acks["mission"] = command_sync(s, f"auv/{VID}/cmd/mission",
+                                               {"action": "start", "dof": "north", "amplitude": 1.0, "hold": 0.5})
+            acks["gains"] = command_sync(s, f"auv/{VID}/cmd/gains", {"loop": "position", "dof": "yaw", "kp": 9.0})
+            acks["bad"] = command_sync(s, f"auv/{VID}/cmd/gains", {"loop": "nope", "dof": "yaw", "kp": 1.0})
+            time.sleep(2.0)
+        finally:
+            s.close()
+        wrong = None
+        try:                               # the right certificate but a wrong password: refused
+            wrong = client(wrong_pw)
+        except Exception:
+            pass
+        if wrong is not None:
+            assert command_sync(wrong, f"auv/{VID}/cmd/stop", {}, timeout=1.0) == []
+            wrong.close()
+        time.sleep(1.0)
+    finally:
+        if d.poll() is None:
+            d.send_signal(2)
+        stdout, stderr = d.communicate(timeout=30)
+    assert acks["mission"] and acks["mission"][0]["ok"], acks
+    assert acks["gains"][0]["ok"] and not acks["bad"][0]["ok"]
+    text = (stdout + stderr).decode(errors="replace")
+    assert "INFO" in text and "gains changed" in text          # it did log, and about these commands
+    # everything the recording holds, decoded, plus its raw bytes
+    msgs = list(read_messages(out))
+    assert len(msgs) > 200 and any(t == f"auv/{VID}/control/gains" for t, _, _ in msgs)
+    from mcap.reader import make_reader
+    with open(out, "rb") as f:
+        summ = make_reader(f).get_summary()
+    meta = json.dumps([[c.topic, c.metadata] for c in summ.channels.values()]
+                      + [[sc.name, sc.data.decode()] for sc in summ.schemas.values()])
+    recorded = json.dumps(msgs) + meta
+    raw = out.read_bytes().decode("latin-1")
+    secrets_ = {"vehicle password": veh_pw, "shore password": shore_pw, "wrong password": wrong_pw}
+    for n in ("ca", "shore", "viewer", VID):
+        lines = (cert_dir / f"{n}.key").read_text().splitlines()[1:-1]
+        secrets_.update({f"{n}.key line {i}": ln for i, ln in enumerate(lines) if len(ln) >= 16})
+    print(json.dumps({"wrong_password_refused_at_open": wrong is None, "log_lines": len(text.splitlines()),
+                      "zenoh_log_lines": sum("zenoh" in ln for ln in text.splitlines()),
+                      "mcap_messages": len(msgs), "secrets_checked": len(secrets_)}))
+    for what, secret in secrets_.items():
+        for where, hay in (("daemon output", text), ("MCAP messages", recorded), ("MCAP bytes", raw)):
+            assert secret not in hay, f"{what} found in the {where}"
