@@ -431,6 +431,8 @@ def test_e_real_daemon_viewer_stop_has_no_effect(cert_dir, tmp_path):
         r = auv("monitor", "--once", "--json", "--wait", "2", "--identity", "viewer")
         assert r.returncode == 0, r.stdout + r.stderr
         assert json.loads(r.stdout)["vehicles"][VID]["nav_valid"] is not None
+        r = auv("tune", "--apply", "--identity", "shore")
+        assert r.returncode == 0 and "applied 12 gain sets" in r.stdout, r.stdout + r.stderr
         running.clear()
         th.join(2)
         for s_ in subs:
@@ -552,3 +554,47 @@ def test_f_secrets_never_in_daemon_output_or_mcap(cert_dir, tmp_path):
     for what, secret in secrets_.items():
         for where, hay in (("daemon output", text), ("MCAP messages", recorded), ("MCAP bytes", raw)):
             assert secret not in hay, f"{what} found in the {where}"
+
+
+# ---- (g) replay and monitor over mTLS, through the shore helper ---------------------------------
+
+def test_g_replay_listens_with_mtls_and_the_monitor_connects_with_its_certificate(cert_dir, tmp_path):
+    from common.mcaplog import McapRecorder
+    from shore.monitor import collect
+    from shore.replay import replay
+
+    rec_path = tmp_path / "r.mcap"
+    with McapRecorder(rec_path) as rec:
+        cid = rec.channel(f"auv/{VID}/nav/state", "nav", {"type": "object"})
+        for k in range(200):
+            rec.write(cid, k * 0.05, {"t": k * 0.05, "valid": True, "north_m": 0.01 * k})
+    ep = f"tls/127.0.0.1:{free_port()}"
+    result: dict = {}
+
+    def run():
+        result.update(replay(rec_path, speed=1.0, listen=[ep], wait_subscriber=15.0, tls_dir=cert_dir,
+                             identity="shore"))
+    th = threading.Thread(target=run, daemon=True)
+    th.start()
+    try:
+        time.sleep(1.0)
+        snap = collect([ep], VID, wait=4.0, tls_dir=cert_dir, identity="viewer")
+        # a monitor without a certificate, on the same endpoint: nothing
+        import zenoh
+        bare = zenoh.open(zenoh.Config.from_json5(json.dumps(
+            {"mode": "peer", "connect": {"endpoints": [ep]}, "listen": {"endpoints": []},
+             "scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": False}},
+             "transport": {"link": {"tls": {"root_ca_certificate": str(cert_dir / "ca.pem")}}}})))
+        got: list = []
+        sub = bare.declare_subscriber(f"auv/{VID}/**", lambda s_: got.append(1))
+        time.sleep(1.5)
+        sub.undeclare()
+        bare.close()
+    finally:
+        th.join(30)
+    assert result.get("subscriber") is True and result["messages"] == 200, result
+    v = snap["vehicles"][VID]
+    assert v["topics"]["nav/state"]["count"] > 20 and v["nav_valid"]
+    assert got == []
+    with pytest.raises(SecurityConfigError):
+        replay(rec_path, listen=[f"tcp/127.0.0.1:{free_port()}"], tls_dir=cert_dir, identity="shore")
