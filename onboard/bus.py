@@ -9,6 +9,9 @@
   reason, never raised into the daemon.
 * Commands are queries (request/reply): the handler runs on the event loop and its result is
   the acknowledgement sent back to the caller.
+* Every command is also declared on ``cmd/<kind>/by/*``: the last chunk names the sender, the
+  vehicle's ACL lets each certificate use only its own ``by/<CN>`` (docs/security.md section 6),
+  and ``source`` must be that identity. With access control on, only these keys are declared.
 * Every published message can be mirrored into the MCAP recorder (``recorder`` hook).
 """
 
