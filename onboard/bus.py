@@ -12,6 +12,10 @@
 * Every command is also declared on ``cmd/<kind>/by/*``: the last chunk names the sender, the
   vehicle's ACL lets each certificate use only its own ``by/<CN>`` (docs/security.md section 6),
   and ``source`` must be that identity. With access control on, only these keys are declared.
+* Commands must be fresh: ``t`` (wall clock of the sender) within ``command_max_age`` of the
+  vehicle's wall clock, so a command held back and delivered late is refused even when its
+  sequence number is new (the daemon refuses replays by sequence number). Shore and vehicle
+  clocks must therefore be synchronised (NTP / chrony) to better than that limit.
 * Every published message can be mirrored into the MCAP recorder (``recorder`` hook).
 """
 
@@ -20,7 +24,9 @@ from __future__ import annotations
 import asyncio
 import json
 import logging
+import math
 import threading
+import time
 from collections import Counter
 from dataclasses import dataclass
 from typing import Any, Awaitable, Callable
@@ -41,6 +47,9 @@ class ZenohConfig:
     multicast_scouting: bool = q(False, doc="leave off: it would announce on the LAN")
     gossip_scouting: bool = q(False)
     extra_json5: str = q("", doc="extra JSON5 merged into the config (TLS, ACL: see docs/security.md)")
+    command_max_age: float = q(10.0, unit="s", min=0.0, max=86400.0,
+                               doc="refuse a command whose time stamp t (wall clock, s since the epoch) is "
+                                   "further than this from the vehicle's clock; 0 = no check")
 
     def to_json5(self) -> str:
         cfg: dict[str, Any] = {
@@ -74,8 +83,11 @@ class Bus:
     """One zenoh session for one vehicle's key space ``auv/<vehicle_id>/``."""
 
     def __init__(self, session, vehicle_id: str, loop: asyncio.AbstractEventLoop | None = None,
-                 bound_only: bool = False):
+                 bound_only: bool = False, command_max_age: float = 10.0,
+                 wall: Callable[[], float] = time.time):
         self.session = session
+        self.command_max_age = command_max_age
+        self.wall = wall
         # with access control on, commands are accepted on ``cmd/<kind>/by/<identity>`` only
         self.bound_only = bound_only
         self.prefix = f"auv/{vehicle_id}"
@@ -92,7 +104,8 @@ class Bus:
     async def open(cls, cfg: ZenohConfig, vehicle_id: str) -> "Bus":
         loop = asyncio.get_running_loop()
         session = await loop.run_in_executor(None, open_session, cfg)
-        return cls(session, vehicle_id, loop, bound_only=access_control_enabled(cfg))
+        return cls(session, vehicle_id, loop, bound_only=access_control_enabled(cfg),
+                   command_max_age=cfg.command_max_age)
 
     def key(self, suffix: str) -> str:
         return f"{self.prefix}/{suffix}"
@@ -136,6 +149,19 @@ class Bus:
             return f"source {src!r} is not the sender's identity {identity!r}"
         return None
 
+    def _stale(self, suffix: str, msg) -> str | None:
+        """The reason to refuse a command whose time stamp is missing or too far off, else None."""
+        if self.command_max_age <= 0 or not suffix.startswith("cmd/"):
+            return None
+        t = getattr(msg, "t", None)
+        if not t:
+            return "no time stamp t (wall clock, s since the epoch)"
+        age = self.wall() - float(t)
+        if not math.isfinite(age) or abs(age) > self.command_max_age:
+            return (f"stale command: time stamp {age:+.3f} s from the vehicle's clock "
+                    f"(limit {self.command_max_age:g} s)")
+        return None
+
     def subscribe(self, suffix: str, typ: type, handler: Callable[[Any], None]) -> None:
         """Decode each sample as ``typ`` (a msgspec Struct) and call ``handler`` on the loop."""
         dec = msgspec.json.Decoder(typ)
@@ -146,7 +172,7 @@ class Bus:
                 except (msgspec.ValidationError, msgspec.DecodeError) as e:
                     self._reject(suffix, str(e))
                     return
-                why = self._bind(msg, str(sample.key_expr)) if bound else None
+                why = (self._bind(msg, str(sample.key_expr)) if bound else None) or self._stale(suffix, msg)
                 if why:
                     self._reject(suffix, why)
                     return
@@ -186,7 +212,7 @@ class Bus:
                     self._reject(suffix, str(e))
                     query.reply(key, _enc.encode({"ok": False, "error": f"invalid: {e}"}))
                     return
-                why = self._bind(msg, key) if bound else None
+                why = (self._bind(msg, key) if bound else None) or self._stale(suffix, msg)
                 if why:
                     self._reject(suffix, why)
                     query.reply(key, _enc.encode({"ok": False, "error": why}))

@@ -389,6 +389,7 @@ class Daemon:
         return {"ok": True, "stopped": False, "was_stopped": was, "t": self.clock.now()}
 
     def _on_heartbeat(self, m: HeartbeatCmd) -> None:
+        self._fresh("heartbeat", m.seq, m.source)   # a replayed heartbeat must not keep the link "alive"
         self.heartbeat_t = self.clock.now()
 
     async def _on_setpoint(self, m: SetpointCmd) -> dict:

@@ -39,15 +39,21 @@ def test_tune_apply_and_bad_gains_rejected(tmp_path):
             good = command_sync(s, "auv/g500/cmd/gains", {"loop": "position", "dof": "yaw", "kp": 20.0})
             replay = s.get  # a replayed command (same seq) is rejected
             import json
-            payload = json.dumps({"seq": 1, "t": 0.0, "loop": "position", "dof": "yaw", "kp": 21.0}).encode()
+            payload = json.dumps({"seq": 1, "t": time.time(), "loop": "position", "dof": "yaw", "kp": 21.0}).encode()
             rep = [json.loads(x.ok.payload.to_bytes()) for x in replay("auv/g500/cmd/gains", payload=payload, timeout=3)
                    if x.ok is not None]
+            # a new sequence number but a time stamp from a minute ago (held back, then delivered)
+            late = json.dumps({"seq": time.time_ns() // 1000 + 10**6, "t": time.time() - 60.0, "loop": "position",
+                               "dof": "yaw", "kp": 22.0}).encode()
+            stale = [json.loads(x.ok.payload.to_bytes()) for x in s.get("auv/g500/cmd/gains", payload=late, timeout=3)
+                     if x.ok is not None]
         finally:
             s.close()
         assert bad and not bad[0]["ok"] and "kp" in bad[0]["error"]
         assert typo and not typo[0]["ok"] and "invalid" in typo[0]["error"]
         assert good and good[0]["ok"] and good[0]["applied"]["kp"] == 20.0
         assert rep and not rep[0]["ok"] and "replayed" in rep[0]["error"]
+        assert stale and not stale[0]["ok"] and "stale command" in stale[0]["error"], stale
     finally:
         p.terminate()
         p.wait(30)
