@@ -175,6 +175,23 @@ class AhrsEmulator(SerialEmulator):
     def frozen(self) -> bool:
         return self.clock.now() < self._frozen_until
 
+    def inject_device(self, f) -> None:
+        if f.kind == "freeze":
+            self.freeze(f.duration)
+        else:
+            super().inject_device(f)
+
+    def clear_device_faults(self) -> None:
+        self._frozen_until = -math.inf
+
+    def checksum_field(self, data: bytes):
+        return (len(data) - 1, 1) if data[:1] == b"\xfa" and len(data) >= 5 else None
+
+    def length_field(self, data: bytes):
+        if data[:1] != b"\xfa" or len(data) < 5:
+            return None
+        return (4, 2) if data[3] == 0xFF else (3, 1)  # extended length after the 0xFF marker
+
     def on_reboot(self) -> None:
         self.mode = MODE_OFF
         self.packet_counter = 0
@@ -301,7 +318,7 @@ class AhrsEmulator(SerialEmulator):
                 self.packets_lost += 1
                 continue
             self.packets_sent += 1
-            await self.send(msg.encode())
+            await self.send(msg.encode(), data_frame=True)
 
     def _due_items(self) -> list[tuple[int, int]]:
         """Items of this internal sample's packet, in configuration order ([] = no packet)."""

@@ -54,11 +54,28 @@ class DepthEmulator(SerialEmulator):
         tr = self.truth.sample(self.clock.now())
         z = tr.eta[2] + (tr.R @ np.asarray(c.position))[2]
         return (c.atmospheric_pressure + c.water_density * c.gravity * z + c.bias + self.spike_pa
-                + (self.rng.normal(0.0, c.noise) if c.noise > 0 else 0.0))
+                + self._spike() + (self.rng.normal(0.0, c.noise) if c.noise > 0 else 0.0))
 
-    async def _reply(self, req_len: int, frame: bytes) -> None:
+    def _spike(self) -> float:
+        w = self.faults.take(("spike",)) if self.faults.windows else None
+        if w is None:
+            return 0.0
+        self.faults.consume(w)
+        self.faults.counters.spikes += 1
+        return w.value
+
+    def inject_device(self, f) -> None:
+        if f.kind == "spike":
+            self.faults.add(f, value=f.magnitude)
+        else:
+            super().inject_device(f)
+
+    def checksum_field(self, data: bytes):
+        return (len(data) - 2, 2) if len(data) >= 4 else None  # CRC16, high byte first
+
+    async def _reply(self, req_len: int, frame: bytes, data_frame: bool = False) -> None:
         await asyncio.sleep((req_len + len(frame)) * 10.0 / self.cfg.baudrate)
-        await self.send(frame)
+        await self.send(frame, data_frame=data_frame)
 
     async def on_request(self, req) -> None:
         c = self.cfg
@@ -75,7 +92,7 @@ class DepthEmulator(SerialEmulator):
                 await self._reply(5, keller.ExceptionReply(addr, keller.F_READ_CHANNEL,
                                                            keller.ExceptionCode.NOT_INITIALISED).encode())
             elif req.channel == keller.Channel.P1:
-                await self._reply(5, keller.ChannelReply(addr, self.pressure_pa() / 1e5, 0).encode())
+                await self._reply(5, keller.ChannelReply(addr, self.pressure_pa() / 1e5, 0).encode(), True)
             elif req.channel == keller.Channel.T:
                 t = c.water_temperature + (self.rng.normal(0, 0.01) if c.noise > 0 else 0.0)
                 await self._reply(5, keller.ChannelReply(addr, t, 0).encode())

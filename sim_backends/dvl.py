@@ -150,6 +150,22 @@ class DvlEmulator(SerialEmulator):
     def bottom_lock_lost(self) -> bool:
         return self.clock.now() < self._lost_until
 
+    def inject_device(self, f) -> None:
+        if f.kind == "bottom_lock_loss":
+            self.lose_bottom_lock(f.duration)
+        else:
+            super().inject_device(f)
+
+    def clear_device_faults(self) -> None:
+        self._lost_until = -math.inf
+
+    # PD0 only: PD6 lines and command replies carry neither a checksum nor a length
+    def checksum_field(self, data: bytes):
+        return (len(data) - 2, 2) if data[:2] == b"\x7f\x7f" and len(data) > 6 else None
+
+    def length_field(self, data: bytes):
+        return (2, 2) if data[:2] == b"\x7f\x7f" and len(data) > 6 else None
+
     # ---- lifecycle ---------------------------------------------------------------------------
 
     def make_request_framer(self) -> Framer:
@@ -248,7 +264,7 @@ class DvlEmulator(SerialEmulator):
                     break
                 data = self.ensemble_bytes()
                 self.ensembles_out += 1
-                await self.send(data)
+                await self.send(data, data_frame=True)
 
     # ---- the physics of one ping -------------------------------------------------------------
 

@@ -11,6 +11,10 @@ dropout come from the injected random generator; times come from the injected cl
 Faults shared by all serial emulators (device-specific ones live in the subclasses):
 ``stall(seconds)`` silences the device, ``reboot()`` restarts it mid-stream (its state resets,
 as after a power cycle), ``inject_garbage(n)`` writes n random bytes into the stream.
+``inject(Fault)`` applies any :class:`sim_backends.faults.Fault`: the corruptions (truncated
+frames, wrong checksums or lengths) and the output jitter act in :meth:`SerialEmulator.send`,
+where every frame passes; a subclass says where its protocol keeps the checksum and the length
+(:meth:`checksum_field`, :meth:`length_field`).
 """
 
 from __future__ import annotations
@@ -30,6 +34,7 @@ import numpy as np
 from common.clock import Clock
 from drivers.framing import Framer
 from drivers.transport.stream import StreamTransport, TransportClosed, memory_listen
+from sim_backends.faults import CORRUPTIONS, Fault, FaultError, FaultState, corrupt
 from vehicle.model import rotation_zyx
 
 log = logging.getLogger(__name__)
@@ -116,6 +121,7 @@ class EmulatorCounters:
     reboots: int = 0
     stalls: int = 0
     garbage_bytes: int = 0
+    data_frames: int = 0      # measurement frames (scan lines, ensembles, samples) sent intact
 
 
 class SerialEmulator(ABC):
@@ -130,6 +136,9 @@ class SerialEmulator(ABC):
         self._stalled_until = -math.inf
         self._boot_epoch = 0          # increments on reboot; output tasks check it
         self._reboot_event = asyncio.Event()
+        # a child generator: fault draws never shift the sensor-noise stream
+        self.faults = FaultState(clock, rng.spawn(1)[0])
+        self._fault_tasks: set[asyncio.Task] = set()
 
     # ---- hooks -------------------------------------------------------------------------------
 
@@ -167,17 +176,96 @@ class SerialEmulator(ABC):
         self._reboot_event.set()
 
     async def inject_garbage(self, n: int) -> None:
-        data = self.rng.integers(0, 256, size=n, dtype=np.uint8).tobytes()
+        data = self.faults.rng.integers(0, 256, size=n, dtype=np.uint8).tobytes()
         self.counters.garbage_bytes += n
+        self.faults.counters.garbage_bursts += 1
+        self.faults.counters.garbage_bytes += n
         await self._raw_write(data)
+
+    def checksum_field(self, data: bytes) -> tuple[int, int] | None:
+        """(offset, size) of the checksum in this outgoing frame, or None (no checksum)."""
+        return None
+
+    def length_field(self, data: bytes) -> tuple[int, int] | None:
+        """(offset, size) of the length field in this outgoing frame, or None."""
+        return None
+
+    def inject(self, f: Fault) -> None:
+        """Apply a fault now (``f.device`` must be this emulator's)."""
+        if f.device != self.device:
+            raise FaultError(f"fault for {f.device} given to the {self.device} emulator")
+        k = f.kind
+        self.faults.note(f)
+        if k == "clear":
+            self.faults.clear()
+            self._stalled_until = -math.inf
+            for t in self._fault_tasks:
+                t.cancel()
+            self.clear_device_faults()
+        elif k in CORRUPTIONS:
+            self.faults.add(f)
+        elif k == "jitter":
+            self.faults.add(f, value=f.magnitude)
+        elif k == "stall":
+            self.stall(f.duration)
+        elif k == "reboot":
+            self.reboot()
+        elif k == "garbage":
+            self._fault_task(self._garbage(f))
+        else:
+            self.inject_device(f)
+
+    def inject_device(self, f: Fault) -> None:
+        """Device-specific kinds (subclasses)."""
+        raise FaultError(f"{self.device}: fault kind {f.kind!r} not handled")
+
+    def clear_device_faults(self) -> None:
+        """End the device-specific faults (subclasses)."""
+
+    def _fault_task(self, coro) -> None:
+        t = asyncio.get_running_loop().create_task(coro, name=f"{self.device}-fault")
+        self._fault_tasks.add(t)
+        t.add_done_callback(self._fault_tasks.discard)
+
+    async def _garbage(self, f: Fault) -> None:
+        if f.rate <= 0:
+            await self.inject_garbage(f.count)
+            return
+        end = self.clock.now() + f.duration
+        while True:
+            t = self.clock.now() + float(self.faults.rng.exponential(1.0 / f.rate))
+            if t >= end:
+                return
+            await self.clock.sleep_until(t)
+            await self.inject_garbage(f.count)
 
     # ---- I/O ---------------------------------------------------------------------------------
 
-    async def send(self, data: bytes) -> None:
-        """Write one device frame (dropped while stalled)."""
+    async def send(self, data: bytes, data_frame: bool = False) -> None:
+        """Write one device frame (dropped while stalled). Active faults act here: jitter
+        delays it, a corruption damages it. ``data_frame``: a measurement, counted when intact."""
+        fs = self.faults
         if self.stalled:
+            fs.counters.stalled_frames += 1
             return
+        if fs.windows:
+            delay = fs.jitter_delay()
+            if delay > 0:
+                await self.clock.sleep(delay)
+            w = fs.take(CORRUPTIONS)
+            if w is not None:
+                bad = corrupt(data, w.kind, fs.rng, self.checksum_field(data), self.length_field(data))
+                if bad is None:
+                    fs.counters.corrupt_skipped += 1
+                else:
+                    fs.consume(w)
+                    setattr(fs.counters, w.kind, getattr(fs.counters, w.kind) + 1)
+                    self.counters.frames_out += 1
+                    await self._raw_write(bad)
+                    return
         self.counters.frames_out += 1
+        if data_frame:
+            self.counters.data_frames += 1
         await self._raw_write(data)
 
     async def _raw_write(self, data: bytes) -> None:

@@ -145,6 +145,19 @@ class MicronEmulator(SerialEmulator):
         """Fault: MotErr on the next ``n`` scan lines."""
         self._mot_err_left += int(n)
 
+    def inject_device(self, f) -> None:
+        if f.kind == "motor_error":
+            self.motor_error(f.count)
+        else:
+            super().inject_device(f)
+
+    def clear_device_faults(self) -> None:
+        self._mot_err_left = 0
+
+    def length_field(self, data: bytes):
+        # the binary copy of the length (u16 LE at 5): the framer checks it against the hex one
+        return (5, 2) if data[:1] == b"@" and len(data) >= 7 else None
+
     @property
     def booted(self) -> bool:
         return self.clock.now() >= self.boot_t + self.cfg.boot_time - 1e-3
@@ -360,7 +373,7 @@ class MicronEmulator(SerialEmulator):
             self.remaining -= 1
             self._last_line_t = self.clock.now()
             self.mcounters.lines += 1
-            await self.send(line.encode())
+            await self.send(line.encode(), data_frame=True)
 
 
 def emulator_config(vehicle, env, **overrides) -> MicronEmulatorConfig:

@@ -20,7 +20,10 @@ Faults: ``set_offline(index, bool)`` (the node leaves the bus: publishes nothing
 commands, so its own command timeout stops it), ``set_error(index, bool)`` (NodeStatus health
 ERROR, error_count +1 per Status; with ``error_stops_motor`` the output is held at zero),
 ``frame_loss`` (probability that a frame is lost, independently per frame and per receiving
-ESC, from the injected seeded generator).
+ESC, from the injected seeded generator). ``inject(Fault)`` applies the same at run time
+(``frame_loss`` for a while, ``esc_offline`` / ``esc_error`` for ``duration``, ``jitter``: each
+transfer leaves U(0, magnitude) s late), with a child generator so the faults never shift the
+configured frame-loss draws.
 
 ``applied_setpoints()`` gives the normalised setpoints the ESCs apply now (index order), the
 input for the simulator's ``set_setpoints``.
@@ -48,6 +51,7 @@ from drivers.thrusters.dronecan_codec import (
 )
 from drivers.transport.can import CanTransport
 from drivers.transport.stream import TransportClosed
+from sim_backends.faults import Fault, FaultError, FaultState
 
 log = logging.getLogger(__name__)
 
@@ -106,6 +110,7 @@ class EscBankCounters:
     node_status_sent: int = 0
     send_failures: int = 0
     connects: int = 0
+    status_intact: int = 0         # esc.Status transfers with no frame lost (the soak's "sent")
 
 
 @dataclass
@@ -142,6 +147,8 @@ class EscBank:
         self._by_index = {e.cfg.esc_index: e for e in self._escs}
         self.transport: CanTransport | None = None
         self._stop = asyncio.Event()
+        self.faults = FaultState(clock, self.rng.spawn(1)[0])
+        self._fault_tasks: set[asyncio.Task] = set()
 
     # ---- public ------------------------------------------------------------------------------
 
@@ -178,6 +185,37 @@ class EscBank:
 
     def set_error(self, index: int, error: bool = True) -> None:
         self._esc(index).error = bool(error)
+
+    def inject(self, f: Fault) -> None:
+        """Apply a thruster fault now; ``esc_offline`` / ``esc_error`` end after ``duration``
+        (0: until a ``clear``)."""
+        if f.device != self.device:
+            raise FaultError(f"fault for {f.device} given to the {self.device} emulator")
+        if f.kind in ("esc_offline", "esc_error") and f.index not in self._by_index:
+            raise FaultError(f"thrusters: no ESC with index {f.index} (0..{self.n_escs - 1})")
+        self.faults.note(f)
+        if f.kind == "clear":
+            self.faults.clear()
+            for t in self._fault_tasks:
+                t.cancel()
+            for e in self._escs:
+                e.offline = e.error = False
+        elif f.kind == "frame_loss":
+            self.faults.add(f, value=f.prob)
+        elif f.kind == "jitter":
+            self.faults.add(f, value=f.magnitude)
+        elif f.kind in ("esc_offline", "esc_error"):
+            setter = self.set_offline if f.kind == "esc_offline" else self.set_error
+            setter(f.index, True)
+            if f.duration > 0:
+                async def restore():
+                    await self.clock.sleep(f.duration)
+                    setter(f.index, False)
+                t = asyncio.get_running_loop().create_task(restore(), name="esc-fault")
+                self._fault_tasks.add(t)
+                t.add_done_callback(self._fault_tasks.discard)
+        else:
+            raise FaultError(f"thrusters: fault kind {f.kind!r} not handled")
 
     def esc_info(self, index: int) -> dict:
         e = self._esc(index)
@@ -263,7 +301,9 @@ class EscBank:
 
     def _lost(self) -> bool:
         p = self.cfg.frame_loss
-        return p > 0 and self.rng.random() < p
+        if p > 0 and self.rng.random() < p:
+            return True
+        return bool(self.faults.windows) and self.faults.take(("frame_loss",)) is not None
 
     async def _rx_loop(self, tr: CanTransport) -> None:
         while True:
@@ -290,13 +330,21 @@ class EscBank:
                 e.commands += 1
                 self.counters.commands += 1
 
-    async def _send(self, tr: CanTransport, frames: list[CanFrame]) -> None:
+    async def _send(self, tr: CanTransport, frames: list[CanFrame]) -> bool:
+        """Send one transfer; True when no frame of it was lost."""
+        if self.faults.windows:
+            delay = self.faults.jitter_delay()
+            if delay > 0:
+                await self.clock.sleep(delay)
+        intact = True
         for f in frames:
             if self._lost():
                 self.counters.frames_lost_out += 1
+                intact = False
                 continue
             await tr.send(f.can_id, f.data, True)
             self.counters.frames_out += 1
+        return intact
 
     def _status(self, e: _Esc) -> EscStatus:
         c = self.cfg
@@ -321,7 +369,8 @@ class EscBank:
                 continue
             frames = encode(self._status(e), e.cfg.node_id, e.tid_status, self.cfg.priority)
             e.tid_status = (e.tid_status + 1) & 0x1F
-            await self._send(tr, frames)
+            if await self._send(tr, frames):
+                self.counters.status_intact += 1
             self.counters.status_sent += 1
 
     async def _node_loop(self, tr: CanTransport, e: _Esc, phase: float) -> None:
