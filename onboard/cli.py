@@ -466,6 +466,40 @@ def joystick(
 
 
 @app.command()
+def fault(
+    device: str = typer.Argument(..., help="micron | dvl | ahrs | depth | thrusters"),
+    kind: str = typer.Argument(..., help="garbage, truncate, bad_checksum, bad_length, stall, reboot, jitter, "
+                                         "motor_error, bottom_lock_loss, freeze, spike, frame_loss, esc_offline, "
+                                         "esc_error, clear (see sim_backends.faults)"),
+    duration: float = typer.Option(0.0, "--duration", help="seconds (0: rest of the run where allowed)"),
+    prob: float = typer.Option(0.0, "--prob", help="per-frame probability"),
+    count: int = typer.Option(0, "--count", help="garbage bytes; frames, lines or readings"),
+    rate: float = typer.Option(0.0, "--rate", help="garbage bursts per second"),
+    magnitude: float = typer.Option(0.0, "--magnitude", help="spike Pa; jitter maximum delay, s"),
+    index: int = typer.Option(0, "--index", help="ESC index"),
+    connect: str = typer.Option(_DEFAULT_CONNECT, "--connect", help="zenoh endpoint of the vehicle"),
+    vehicle: str = typer.Option("g500", "--vehicle", help="vehicle id"),
+    timeout: float = typer.Option(3.0, "--timeout", help="seconds to wait for the acknowledgement"),
+) -> None:
+    """Inject a fault into an emulated device of a running daemon; exit 0 if acknowledged, 1 if
+    refused or unanswered, 2 if the fault is invalid here already."""
+    from sim_backends.faults import FaultError, fault_from_dict
+    from shore.faults import send_fault
+
+    spec = {"device": device, "kind": kind, "duration": duration, "prob": prob, "count": count,
+            "rate": rate, "magnitude": magnitude, "index": index}
+    try:
+        fault_from_dict(spec, "auv fault")  # same rules as the vehicle's: fail before the network
+    except FaultError as err:
+        _fail(str(err))
+    try:
+        rc, _ = send_fault(connect, vehicle, spec, timeout=timeout)
+    except Exception as err:  # zenoh: the vehicle is not reachable
+        _fail(f"fault: {err}", 1)
+    raise typer.Exit(rc)
+
+
+@app.command()
 def replay(
     path: Path = typer.Argument(..., help="MCAP recording"),
     speed: float = typer.Option(1.0, "--speed", help="pace factor (0 = as fast as possible)"),

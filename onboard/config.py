@@ -15,6 +15,7 @@ from common.tomlconf import ConfigError, from_dict, load, q, read_toml
 from onboard.bus import ZenohConfig
 from onboard.navigation import NavConfig
 from onboard.safety import SafetyConfig
+from sim_backends.faults import FaultsConfig
 from vehicle.params import RUNTIME_SECTIONS, Environment, Vehicle, load_environment
 
 BACKENDS = ("emulated", "hardware", "off")
@@ -77,6 +78,7 @@ class Runtime:
     guidance: dict = q({})
     perception: dict = q({})
     emulation: dict = q({})
+    faults: FaultsConfig = q(FaultsConfig(), doc="emulated devices: faults at scheduled times")
 
 
 @dataclass(frozen=True)

@@ -104,6 +104,21 @@ class GainsCmd(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
     i_limit: float | None = None
 
 
+class FaultCmd(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
+    """Inject a fault into an emulated device (``sim_backends.faults.Fault``, validated there)."""
+    seq: int
+    t: float
+    source: str = "shore"
+    device: str
+    kind: str
+    duration: float = 0.0
+    prob: float = 0.0
+    count: int = 0
+    rate: float = 0.0
+    magnitude: float = 0.0
+    index: int = 0
+
+
 JOY_DEADBAND = {"surge": 0.025, "sway": 0.025, "heave": 0.025, "yaw": 0.01}  # COLA2 idle thresholds
 
 
@@ -415,6 +430,37 @@ class Daemon:
         self.safety.reset()
         return {"ok": True}
 
+    # ---- fault injection (emulated devices only) ------------------------------------------
+
+    async def _on_fault(self, m: FaultCmd) -> dict:
+        from sim_backends.faults import Fault, fault_from_dict
+        names = [f for f in Fault.__dataclass_fields__ if f != "at"]
+        return self.inject_fault(fault_from_dict({k: getattr(m, k) for k in names}, "cmd/fault"), m.source)
+
+    def inject_fault(self, fault, source: str = "config") -> dict:
+        """Apply ``fault`` to its emulator now and record it; FaultError (a ValueError: the
+        command's error reply) for a hardware or switched-off device."""
+        from sim_backends.faults import FaultError
+        backend = getattr(self.cfg.runtime.devices, fault.device).backend
+        emu = self.emulators.get(fault.device)
+        if emu is None:
+            why = "the daemon runs without emulation" if backend == "emulated" else f"it is {backend}"
+            raise FaultError(f"cannot inject into {fault.device}: {why}; faults go to emulated devices only")
+        emu.inject(fault)
+        t = self.clock.now()
+        self.publish("faults/injected", {"t": t, "source": source, "fault": fault.to_dict()})
+        log.info("fault injected by %s: %s", source, fault)
+        return {"ok": True, "t": t, "fault": fault.to_dict(), "active": emu.faults.remaining()}
+
+    async def _fault_schedule(self) -> None:
+        """``[faults] schedule``: each fault at its time after the start."""
+        for f in sorted(self.cfg.runtime.faults.schedule, key=lambda f: f.at):
+            await self.clock.sleep_until(self.started_at + f.at)
+            try:
+                self.inject_fault(f)
+            except ValueError as e:
+                log.error("scheduled fault not applied: %s", e)
+
     def _register_commands(self) -> None:
         b = self.bus
         b.subscribe("cmd/joystick", JoystickCmd, self._on_joystick)
@@ -422,7 +468,8 @@ class Daemon:
         for name, typ, fn in (("cmd/stop", SimpleCmd, self._on_stop), ("cmd/resume", SimpleCmd, self._on_resume),
                               ("cmd/setpoint", SetpointCmd, self._on_setpoint), ("cmd/gains", GainsCmd, self._on_gains),
                               ("cmd/mission", MissionCmd, self._on_mission),
-                              ("cmd/safety_reset", SimpleCmd, self._on_safety_reset)):
+                              ("cmd/safety_reset", SimpleCmd, self._on_safety_reset),
+                              ("cmd/fault", FaultCmd, self._on_fault)):
             b.queryable(name, typ, self._seq_checked(name, fn))
 
     def _seq_checked(self, name, fn):
@@ -577,6 +624,8 @@ class Daemon:
         self.mission.start(self.started_at)
         self._spawn(self._control_loop(), "control")
         self._spawn(self._health_loop(), "health")
+        if self.cfg.runtime.faults.enabled and self.cfg.runtime.faults.schedule:
+            self._spawn(self._fault_schedule(), "faults")
         self.ready.set()
         if install_signals:
             loop = asyncio.get_running_loop()

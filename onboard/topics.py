@@ -72,6 +72,8 @@ TOPICS: dict[str, tuple[str, dict[str, Any], str]] = {
                                        "waypoints": {"type": "array", "items": obj({"north": N, "east": N, "down": N})},
                                        "path_yaw": N}, ("t", "waypoints", "path_yaw")),
                            "path waypoints at a set distance from the selected wall, and the path yaw"),
+    "faults/injected": ("out", obj({"t": N, "source": S, "fault": {"type": "object"}}, ("t", "fault")),
+                        "emulated runs: a fault applied to a device emulator (cmd/fault or the [faults] schedule)"),
     "guidance/active_waypoint": ("out", obj({"t": N, "index": {"type": ["integer", "null"]}, "phase": S,
                                              "waypoint": {"type": ["object", "null"]}, "path_yaw": NN,
                                              "distance": NN, "radius": N}, ("t", "phase")),
@@ -93,6 +95,10 @@ TOPICS: dict[str, tuple[str, dict[str, Any], str]] = {
                               ("seq", "t", "action"), False),
                     "query: mission status, abort, or start a step mission; replies the mission state"),
     "cmd/safety_reset": ("in", obj({"seq": I}, (), False), "query: clear latched safety reactions"),
+    "cmd/fault": ("in", obj({"seq": I, "t": N, "source": S, "device": S, "kind": S, "duration": N, "prob": N,
+                             "count": I, "rate": N, "magnitude": N, "index": I}, ("seq", "t", "device", "kind"), False),
+                  "query: inject a fault into an emulated device (see sim_backends.faults); refused for "
+                  "hardware devices; replies the fault and the device's active faults"),
 }
 
 

@@ -58,7 +58,10 @@ Out-of-order samples
 A sample older than the filter time is never predicted backwards. Its update is applied at the
 current filter time (a lag of at most ``max_sample_lag``) and counted as ``out_of_order``; one
 older than that is dropped (``too_old``). An AHRS sample older than the latest AHRS sample is
-dropped (``out_of_order``), so the attitude never goes back in time.
+dropped (``out_of_order``), so the attitude never goes back in time. A frozen AHRS (packets keep
+coming, values do not change) is caught by ``ahrs_frozen_after``: a MEMS AHRS with noise never
+repeats its attitude and rates bit for bit, so from that many identical samples in a row on they
+are dropped (``ahrs_frozen``) and the attitude goes stale as if the sensor were silent.
 
 Health (``NavState.valid`` / ``reasons``)
 -----------------------------------------
@@ -126,6 +129,8 @@ class NavConfig:
                               doc="older out-of-order samples are dropped, newer applied at filter time")
     attitude_extrapolation_max: float = q(0.2, unit="s", min=0.0, max=5.0,
                                           doc="longest extrapolation of the AHRS attitude with its rates")
+    ahrs_frozen_after: int = q(10, min=0, max=100000,
+                               doc="identical AHRS samples in a row treated as a frozen sensor (0 = off)")
 
 
 # --------------------------------------------------------------------------- outputs
@@ -183,7 +188,8 @@ class NavState:
 
 UPDATE_KEYS = ("ahrs", "dvl", "dvl_water", "depth", "altitude")
 REJECTION_KEYS = ("dvl_speed", "dvl_invalid", "dvl_mahalanobis", "depth_mahalanobis",
-                  "dvl_gate_override", "depth_gate_override", "nonfinite", "out_of_order", "too_old")
+                  "dvl_gate_override", "depth_gate_override", "nonfinite", "out_of_order", "too_old",
+                  "ahrs_frozen")
 
 
 @dataclass
@@ -263,6 +269,8 @@ class Navigator:
         self._pos_std: float | None = None
 
         self._att: _Attitude | None = None
+        self._ahrs_last: tuple | None = None   # last raw values, and how often they repeated
+        self._ahrs_repeats = 0
         self._depth_raw: DepthSample | None = None     # latest, for initialisation
         self._dvl_vel: tuple[float, np.ndarray] | None = None  # (t, body velocity of CO)
         self._t_depth: float | None = None     # last accepted depth
@@ -278,6 +286,12 @@ class Navigator:
             return
         if self._att is not None and s.t < self._att.t:
             self.counters.rejections["out_of_order"] += 1
+            return
+        raw = (s.roll_rad, s.pitch_rad, s.yaw_rad, *s.rate_radps)
+        self._ahrs_repeats = self._ahrs_repeats + 1 if raw == self._ahrs_last else 0
+        self._ahrs_last = raw
+        if self.cfg.ahrs_frozen_after and self._ahrs_repeats >= self.cfg.ahrs_frozen_after:
+            self.counters.rejections["ahrs_frozen"] += 1
             return
         Rs = rotation_zyx(s.roll_rad, s.pitch_rad, s.yaw_rad)
         ws = np.asarray(s.rate_radps, dtype=float)
