@@ -48,7 +48,7 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
-from common.tomlconf import from_dict, q
+from common.tomlconf import ConfigError, from_dict, q
 
 DEVICES = ("micron", "dvl", "ahrs", "depth", "thrusters")
 CORRUPTIONS = ("truncate", "bad_checksum", "bad_length")
@@ -127,7 +127,9 @@ def fault_from_dict(data: dict, where: str = "<fault>") -> Fault:
     """A validated fault from a plain dict (strict: unknown keys are errors)."""
     try:
         return from_dict(Fault, data, where)
-    except ValueError as e:  # ConfigError or FaultError
+    except ConfigError as e:
+        raise FaultError(f"{where}: {e.message}" if e.key in ("", "<top>") else str(e)) from None
+    except ValueError as e:
         raise FaultError(str(e)) from None
 
 
