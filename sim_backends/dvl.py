@@ -150,6 +150,13 @@ class DvlEmulator(SerialEmulator):
     def bottom_lock_lost(self) -> bool:
         return self.clock.now() < self._lost_until
 
+    def inject(self, f) -> None:
+        if f.kind in ("bad_checksum", "bad_length") and self.settings.format == "PD6":
+            from sim_backends.faults import FaultError
+            raise FaultError(f"dvl: {f.kind} is not possible: the DVL streams PD6, whose lines carry "
+                             "no checksum or length field (PD0 does): use truncate or garbage")
+        super().inject(f)
+
     def inject_device(self, f) -> None:
         if f.kind == "bottom_lock_loss":
             self.lose_bottom_lock(f.duration)

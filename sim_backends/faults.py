@@ -32,9 +32,10 @@ Kinds (``duration`` 0 = for the rest of the run, or until a ``clear``, where all
 ========================  ==========================================================================
 
 Protocols without the field are refused rather than faked: SeaNet has no checksum, a Keller reply
-has no length field, PD6 lines and DVL command replies have neither (``bad_checksum`` /
-``bad_length`` leave those frames intact, count them in ``corrupt_skipped``, and a ``count``
-fault waits for the next frame that has the field).
+has no length field, PD6 lines have neither (the DVL refuses both while it streams PD6). Frames
+without the field in a protocol that has it elsewhere (DVL command replies next to PD0
+ensembles) are sent intact and counted in ``corrupt_skipped``; a ``count`` fault then waits for
+the next frame that has the field.
 
 Every random choice comes from the generator given to :class:`FaultState` (the emulators spawn a
 child of their own generator, so injecting faults never shifts the sensor noise stream): the same

@@ -174,10 +174,21 @@ def test_each_corruption_destroys_one_frame_and_is_counted(device, kind, seed):
 
 
 def test_pd6_has_no_checksum_or_length_and_truncation_is_a_bad_payload():
-    frames, wire, emu = _send_through("dvl", [Fault(device="dvl", kind="bad_checksum", count=1)], fmt="PD6")
-    # the fault waits for a frame that has a checksum: none of the 8 PD6 ensembles after it has
-    assert emu.faults.counters.bad_checksum == 0 and emu.faults.counters.corrupt_skipped == 8
-    assert wire == b"".join(frames)
+    with pytest.raises(FaultError, match="streams PD6"):
+        _send_through("dvl", [Fault(device="dvl", kind="bad_checksum", count=1)], fmt="PD6")
+    # set while in PD0, the fault waits for a frame that has a checksum: a command reply has none
+    async def main(clock):
+        emu = DvlEmulator(TRUTH, clock, np.random.default_rng(1))
+        emu._tx = Capture()
+        emu.inject(Fault(device="dvl", kind="bad_checksum", count=1))
+        await emu.send(b"CS\r\n>")
+        emu.settings = _Settings(format="PD0")
+        ens = emu.ensemble_bytes()
+        await emu.send(ens)
+        return emu, emu._tx.chunks, ens
+    emu, chunks, ens = run(main, lockstep=True)
+    assert chunks[0] == b"CS\r\n>" and chunks[1] != ens and len(chunks[1]) == len(ens)
+    assert emu.faults.counters.corrupt_skipped == 1 and emu.faults.counters.bad_checksum == 1
     frames, wire, emu = _send_through("dvl", [Fault(device="dvl", kind="truncate", count=1)], fmt="PD6")
     assert emu.faults.counters.truncate == 1
     lines, st = _decode("dvl", wire, "PD6")
