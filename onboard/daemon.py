@@ -600,6 +600,13 @@ class Daemon:
         self._stop.set()
 
     async def run(self, duration: float | None = None, install_signals: bool = False) -> dict:
+        fs = self.cfg.runtime.faults
+        bad = sorted({f.device for f in fs.schedule if not self.emulated
+                      or getattr(self.cfg.runtime.devices, f.device).backend != "emulated"}) if fs.enabled else []
+        if bad:  # a schedule meant for emulation must not silently do nothing on the vehicle
+            from common.tomlconf import ConfigError
+            raise ConfigError(self.cfg.path, "faults.schedule", f"faults for devices that are not emulated: "
+                                                                f"{', '.join(bad)}")
         if self.record_path is not None:
             rc = self.cfg.runtime.recording
             try:

@@ -5,6 +5,7 @@ command line against a daemon on a loopback zenoh endpoint."""
 
 from __future__ import annotations
 
+import asyncio
 import dataclasses
 import json
 import subprocess
@@ -233,6 +234,10 @@ def test_fault_refused_for_a_hardware_device_and_invalid_faults(cfg, tmp_path):
     d = Daemon(hw, clock=None, emulated=True, zenoh=False)
     with pytest.raises(FaultError, match="cannot inject into micron: it is hardware"):
         d.inject_fault(Fault(device="micron", kind="reboot"))
+    # a schedule for a device that is not emulated stops the start, before anything runs
+    d = Daemon(with_faults(hw, Fault(at=5.0, device="micron", kind="reboot")), clock=None, emulated=True, zenoh=False)
+    with pytest.raises(ValueError, match="faults for devices that are not emulated: micron"):
+        asyncio.run(d.run(duration=1.0))
 
     async def script(d, clock):
         await clock.sleep(2.0)
