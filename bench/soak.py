@@ -287,7 +287,9 @@ def rows(rep: SoakReport) -> list[dict]:
     out = []
     for n, r in rep.devices.items():
         out.append({"device": n, "sent": r["sent_intact"], "decoded": r["decoded"],
-                    "lost*": rep.lost_outside_faults[n], "frames out": r["frames_out"],
+                    "lost*": rep.lost_outside_faults[n],
+                    "lost in faults": r["sent_intact"] - r["decoded"] - rep.lost_outside_faults[n],
+                    "frames out": r["frames_out"],
                     "corrupt": r.get("corrupted", 0), "garb B": r.get("garbage_bytes", 0),
                     "fr frames": r.get("framer_frames", 0), "drop B": r.get("framer_bytes_dropped", 0),
                     "cksum": r.get("framer_bad_checksum", 0), "len": r.get("framer_bad_length", 0),
@@ -313,7 +315,7 @@ def main(argv=None) -> int:
              f"RSS: {rep.rss_warm_kib / 1024:,.1f} MiB after warm-up -> {rep.rss_end_kib / 1024:,.1f} MiB at the end: "
              f"{100 * rep.rss_growth:+.2f} % (goal < 10 %)",
              "sent: intact measurement frames (thrusters: esc.Status transfers); decoded: driver samples; "
-             "lost*: outside injected faults; fr/drop/cksum/len/payload/resync: the driver's framer",
+             "lost*: outside injected faults; lost in faults: the rest (during a fault or its recovery); fr/drop/cksum/len/payload/resync: the driver's framer",
              f"lost messages outside injected faults: {sum(rep.lost_outside_faults.values())} over "
              f"{rep.clean_windows} clean windows, {rep.clean_s:,.0f} s (goal 0)",
              f"faults: {dict(sorted(rep.faults.items()))}",
