@@ -496,6 +496,8 @@ def fault(
     connect: str = typer.Option(_DEFAULT_CONNECT, "--connect", help="zenoh endpoint of the vehicle"),
     vehicle: str = typer.Option("g500", "--vehicle", help="vehicle id"),
     timeout: float = typer.Option(3.0, "--timeout", help="seconds to wait for the acknowledgement"),
+    tls_dir: Optional[Path] = TLS_DIR,
+    identity: str = IDENTITY,
 ) -> None:
     """Inject a fault into an emulated device of a running daemon; exit 0 if acknowledged, 1 if
     refused or unanswered, 2 if the fault is invalid here already."""
@@ -509,7 +511,7 @@ def fault(
     except FaultError as err:
         _fail(str(err))
     try:
-        rc, _ = send_fault(connect, vehicle, spec, timeout=timeout)
+        rc, _ = send_fault(connect, vehicle, spec, timeout=timeout, tls_dir=tls_dir, identity=identity)
     except Exception as err:  # zenoh: the vehicle is not reachable
         _fail(f"fault: {err}", 1)
     raise typer.Exit(rc)

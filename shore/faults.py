@@ -8,9 +8,11 @@ import json
 from shore.client import command_sync, session
 
 
-def send_fault(connect: str, vehicle: str, fault: dict, timeout: float = 3.0) -> tuple[int, list[dict]]:
-    """Send one ``cmd/fault``; print the reply as JSON; (0 if acknowledged else 1, replies)."""
-    s = session(connect)
+def send_fault(connect: str, vehicle: str, fault: dict, timeout: float = 3.0, tls_dir=None,
+               identity: str | None = None) -> tuple[int, list[dict]]:
+    """Send one ``cmd/fault``; print the reply as JSON; (0 if acknowledged else 1, replies).
+    ``tls_dir`` / ``identity``: mTLS as every shore tool (``shore.client.session``)."""
+    s = session(connect, tls_dir=tls_dir, identity=identity)
     try:
         acks = command_sync(s, f"auv/{vehicle}/cmd/fault", fault, timeout=timeout)
     finally:
