@@ -618,6 +618,8 @@ def identify(
     as_json: bool = typer.Option(False, "--json", help="print the result as JSON"),
     vehicle: Path = typer.Option(DEFAULT_VEHICLE, "--vehicle", help="base vehicle config"),
     dofs: str = typer.Option("surge,sway,heave,yaw", "--dofs", help="comma-separated DoFs to identify"),
+    fit_gain: bool = typer.Option(False, "--fit-gain",
+                                  help="also fit one thruster gain k shared by the DoFs (added masses then held)"),
 ) -> None:
     """Estimate added mass, damping (and buoyancy) per DoF with their confidence intervals."""
     from shore.identify import format_result, identify as run_identify, write_config
@@ -632,7 +634,7 @@ def identify(
             _fail(f"{p}: no such file")
     base = _cfg_path(vehicle)
     try:
-        res = run_identify(paths, source=source, vehicle=base, dofs=dof_list)
+        res = run_identify(paths, source=source, vehicle=base, dofs=dof_list, fit_gain=fit_gain)
     except (ValueError, ConfigError) as err:
         _fail(str(err))
     if as_json:

@@ -409,7 +409,8 @@ def identify(paths: str | Path | Iterable[str | Path], *, dofs=("surge", "sway",
     residual of all DoFs (the emulated CAN link gives about 40 ms). ``source``: ``"auto"``
     (``"sensors"`` when every recording holds DVL and AHRS samples, else ``"nav"``),
     ``"sensors"`` (output error, :mod:`shore.identify_oe`; there ``command_delay`` is searched
-    per DoF and ``fit_gain`` / ``t_ranges`` are not available), ``"nav"`` or ``"truth"``
+    per DoF, ``fit_gain`` fits one gain jointly over the DoFs with the added masses held, and
+    ``t_ranges`` is not available), ``"nav"`` or ``"truth"``
     (equation error). See the module docstring."""
     if isinstance(paths, (str, Path)):
         paths = [paths]
@@ -429,11 +430,12 @@ def identify(paths: str | Path | Iterable[str | Path], *, dofs=("surge", "sway",
         from shore.identify_oe import has_sensor_data
         source = "sensors" if all(has_sensor_data(p) for p in paths) else "nav"
     if source == "sensors":
-        if fit_gain:
-            raise ValueError("fit_gain needs the equation-error fit (source 'nav' or 'truth')")
+        if fit_gain and fit_added_mass:
+            raise ValueError("fit_gain with fit_added_mass: the gain and the added masses cannot both be fitted "
+                             "from the sensors (use source 'nav' or 'truth' to try, the condition number tells)")
         if t_ranges:
             raise ValueError("t_ranges needs the equation-error fit (source 'nav' or 'truth')")
-        return _identify_sensors(paths, base, model, dofs, fit_buoyancy=fit_buoyancy, select=select,
+        return _identify_sensors(paths, base, model, dofs, fit_buoyancy=fit_buoyancy, fit_gain=fit_gain, select=select,
                                  command_delay=command_delay, iterations=iterations,
                                  min_excitation=min_excitation, max_condition=max_condition)
     if source not in ("nav", "truth"):
@@ -588,7 +590,8 @@ def _estimates(base: Vehicle, i: int, names, theta, se, tq) -> dict[str, Estimat
     return ests
 
 
-def _identify_sensors(paths, base: Vehicle, model: VehicleModel, dofs, *, fit_buoyancy: bool, select: str,
+def _identify_sensors(paths, base: Vehicle, model: VehicleModel, dofs, *, fit_buoyancy: bool, fit_gain: bool,
+                      select: str,
                       command_delay, iterations: int, min_excitation: float, max_condition: float) -> IdentResult:
     """The output-error fit on the raw DVL / AHRS / depth samples (:mod:`shore.identify_oe`)."""
     from shore.identify_oe import identify_output_error, load_sensors
@@ -600,8 +603,9 @@ def _identify_sensors(paths, base: Vehicle, model: VehicleModel, dofs, *, fit_bu
     else:
         segs = False
     delay = None if command_delay == "auto" else float(command_delay)
-    oe, notes = identify_output_error(paths, base, model, dofs, fit_buoyancy=fit_buoyancy, select_segments=segs,
-                                      tail=SEGMENT_TAIL, delay=delay, passes=iterations)
+    oe, notes, gain = identify_output_error(paths, base, model, dofs, fit_buoyancy=fit_buoyancy,
+                                            select_segments=segs, tail=SEGMENT_TAIL, delay=delay, passes=iterations,
+                                            fit_gain=fit_gain)
     fits = {}
     for dof, f in oe.items():
         se = np.sqrt(np.maximum(np.diag(f.cov), 0.0))
@@ -609,7 +613,12 @@ def _identify_sensors(paths, base: Vehicle, model: VehicleModel, dofs, *, fit_bu
         r2 = 1.0 - f.rss / f.tss if f.tss > 0 else math.nan
         fits[dof] = DofFit(dof, ests, r2, math.sqrt(f.rss / max(1, f.n)), f.n, f.condition, f.excitation,
                            _warnings(f.excitation, f.condition, ests, min_excitation, max_condition))
-    res = IdentResult(fits, base, "sensors", tuple(paths), None, max(3, iterations), notes)
+    gain_est = None
+    if gain is not None:
+        k, se_k, dfree = gain
+        tq = stats.t.ppf(0.975, dfree)
+        gain_est = Estimate("thruster_gain", k, se_k, (k - tq * se_k, k + tq * se_k), 1.0, "1")
+    res = IdentResult(fits, base, "sensors", tuple(paths), gain_est, max(3, iterations), notes)
     res.command_delay = float(np.median([f.delay for f in oe.values()]))
     res.selection = "segments" if segs else "all"
     return res

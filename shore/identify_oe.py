@@ -13,7 +13,8 @@ Model (row i of M nudot + C(nu) nu + D(nu) nu + g(eta) = tau, as in :mod:`shore.
   the displaced volume V unknown and the submerged fraction ``frac`` from the measured depth.
 
 Unknowns per DoF: ``M_A[i, i]``, ``d_lin_i``, ``d_quad_i`` (heave: and V), plus one initial
-velocity per continuous piece of data. The ODE is integrated (RK4, ``dt``) from the logged thrust,
+velocity per continuous piece of data; with ``fit_gain`` one thruster gain k (thrust k T f) shared
+by all DoFs, fitted jointly, the added masses then held at the base values. The ODE is integrated (RK4, ``dt``) from the logged thrust,
 and the simulated velocity is compared with the measurements at their own time stamps:
 
 * surge / sway / heave: DVL bottom track, instrument frame, to the body origin:
@@ -267,52 +268,130 @@ class OeFit:
     dfree: int
 
 
-def _fit_dof(model, pieces, tau_half, known, i, ma, V0, fit_V, dt, m_rb):
-    """Nonlinear least squares of one DoF over its pieces; per piece, tau_half: (2N+1,) thrust
-    wrench row i, known: the (f_known, b) pair of :func:`_known_and_restoring`."""
-    forces = [tau + fk for tau, (fk, _b) in zip(tau_half, known)]
+@dataclass
+class _Problem:
+    """One DoF's output-error residual: ``resid(p, k)`` with p = [physical..., x0 per piece] and
+    the thruster gain k multiplying the thrust wrench."""
+
+    names: list[str]
+    p0: list[float]
+    lo: list[float]
+    hi: list[float]
+    n_phys: int
+    ys: np.ndarray
+    resid: object
+
+
+def _problem(model, pieces, tau_half, known, i, ma, V0, fit_V, dt, m_rb, fit_ma: bool = True,
+             fit_k: bool = False) -> _Problem:
+    """Per piece, tau_half: (2N+1,) thrust wrench row i; known: the (f_known, b) pair of
+    :func:`_known_and_restoring`. ``fit_ma`` False holds the added mass at ``ma[i]``; ``fit_k``
+    adds this DoF's own thruster gain as the last physical parameter."""
+    fks = [fk for fk, _b in known]
     bs = [b for _fk, b in known]
     hy = model.params.hydrodynamics
-    p0 = [float(ma[i]), float(hy.linear_damping[i]), float(hy.quadratic_damping[i])]
+    names = (["added_mass"] if fit_ma else []) + ["linear_damping", "quadratic_damping"]
+    p0 = ([float(ma[i])] if fit_ma else []) + [float(hy.linear_damping[i]), float(hy.quadratic_damping[i])]
+    lo = ([-0.9 * m_rb] if fit_ma else []) + [-np.inf, -np.inf]
     if fit_V:
+        names.append("displaced_volume")
         p0.append(float(V0))
-    np_phys = len(p0)
+        lo.append(0.0)
+    if fit_k:
+        names.append("thruster_gain")
+        p0.append(1.0)
+        lo.append(0.1)
+    n_phys = len(p0)
     x0s = [float(pc.meas_y[0]) if pc.meas_y.size else 0.0 for pc in pieces]
     sel = [pc.weight > 0 for pc in pieces]
+    ma_fixed = float(ma[i])
 
-    def resid(p):
-        m = m_rb + p[0]
-        vol = p[3] if fit_V else 0.0
+    def resid(p, k=1.0):
+        j = 0
+        if fit_ma:
+            m, j = m_rb + p[0], 1
+        else:
+            m = m_rb + ma_fixed
+        d1, d2 = p[j], p[j + 1]
+        vol = p[j + 2] if fit_V else 0.0
+        if fit_k:
+            k = p[n_phys - 1]
         rs = []
-        for k, pc in enumerate(pieces):
-            x = _simulate(p[np_phys + k], m, p[1], p[2], vol, forces[k], bs[k], dt)
+        for n, pc in enumerate(pieces):
+            x = _simulate(p[n_phys + n], m, d1, d2, vol, k * tau_half[n] + fks[n], bs[n], dt)
             yhat = np.interp(pc.meas_t, pc.t_half[::2], x)
-            rs.append((pc.meas_y - yhat)[sel[k]])
+            rs.append((pc.meas_y - yhat)[sel[n]])
         r = np.concatenate(rs)
         return np.where(np.isfinite(r), r, 1e3)
 
-    lo = [-0.9 * m_rb, -np.inf, -np.inf] + ([0.0] if fit_V else []) + [-np.inf] * len(pieces)
-    hi = [np.inf] * (np_phys + len(pieces))
-    sol = least_squares(resid, np.array(p0 + x0s), bounds=(lo, hi), x_scale="jac", method="trf",
-                        xtol=1e-10, ftol=1e-12, gtol=1e-10, max_nfev=400)
-    r = sol.fun
-    J = sol.jac
-    n, p = r.size, sol.x.size
-    dfree = max(1, n - p)
-    s2 = float(r @ r) / dfree
-    cov = s2 * np.linalg.pinv(J.T @ J)
     ys = np.concatenate([pc.meas_y[s] for pc, s in zip(pieces, sel)])
-    Jp = J[:, :np_phys]
-    cond = float(np.linalg.cond(Jp / np.maximum(np.linalg.norm(Jp, axis=0), 1e-300)))
-    names = ["added_mass", "linear_damping", "quadratic_damping"] + (["displaced_volume"] if fit_V else [])
-    return OeFit("", names, sol.x[:np_phys].copy(), cov[:np_phys, :np_phys], float(r @ r),
-                 float(((ys - ys.mean()) ** 2).sum()), n, cond, float(np.std(ys)), 0.0, dfree)
+    return _Problem(names, p0 + x0s, lo + [-np.inf] * len(pieces), [np.inf] * (n_phys + len(pieces)),
+                    n_phys, ys, resid)
+
+
+_LSQ = dict(x_scale="jac", method="trf", xtol=1e-10, ftol=1e-12, gtol=1e-10, max_nfev=400)
+
+
+def _cond(J: np.ndarray) -> float:
+    return float(np.linalg.cond(J / np.maximum(np.linalg.norm(J, axis=0), 1e-300)))
+
+
+def _fit_dof(model, pieces, tau_half, known, i, ma, V0, fit_V, dt, m_rb, fit_ma: bool = True,
+             fit_k: bool = False) -> OeFit:
+    """Nonlinear least squares of one DoF over its pieces (thruster gain 1, or its own with
+    ``fit_k``)."""
+    pb = _problem(model, pieces, tau_half, known, i, ma, V0, fit_V, dt, m_rb, fit_ma, fit_k)
+    sol = least_squares(pb.resid, np.array(pb.p0), bounds=(pb.lo, pb.hi), **_LSQ)
+    r, J = sol.fun, sol.jac
+    n = r.size
+    dfree = max(1, n - sol.x.size)
+    cov = float(r @ r) / dfree * np.linalg.pinv(J.T @ J)
+    k = pb.n_phys
+    return OeFit("", pb.names, sol.x[:k].copy(), cov[:k, :k], float(r @ r),
+                 float(((pb.ys - pb.ys.mean()) ** 2).sum()), n, _cond(J[:, :k]), float(np.std(pb.ys)), 0.0, dfree)
+
+
+def _fit_joint_gain(problems: dict[str, _Problem], scale: dict[str, float]):
+    """All DoFs at once with one shared thruster gain k; each DoF's residual divided by its noise
+    ``scale`` (the rmse of its gain-free fit) so that every DoF counts in units of its own noise.
+    Returns ({dof: (theta, cov, rss, n, cond, dfree)}, (k, se_k, dfree))."""
+    dofs = list(problems)
+    sizes = [len(problems[d].p0) for d in dofs]
+    offs = np.concatenate([[0], np.cumsum(sizes)])
+    x0 = np.concatenate([problems[d].p0 for d in dofs] + [[1.0]])
+    lo = np.concatenate([problems[d].lo for d in dofs] + [[0.1]])
+    hi = np.concatenate([problems[d].hi for d in dofs] + [[10.0]])
+
+    def resid(x):
+        k = x[-1]
+        return np.concatenate([problems[d].resid(x[offs[j]:offs[j + 1]], k) / scale[d] for j, d in enumerate(dofs)])
+
+    sol = least_squares(resid, x0, bounds=(lo, hi), **_LSQ)
+    r, J = sol.fun, sol.jac
+    dfree = max(1, r.size - x0.size)
+    cov = float(r @ r) / dfree * np.linalg.pinv(J.T @ J)
+    out, row = {}, 0
+    for j, d in enumerate(dofs):
+        pb = problems[d]
+        n = pb.ys.size
+        a, m = offs[j], offs[j] + pb.n_phys
+        rd = r[row:row + n] * scale[d]
+        cols = np.r_[a:m, x0.size - 1]
+        out[d] = (sol.x[a:m].copy(), cov[a:m, a:m], float(rd @ rd), n, _cond(J[row:row + n][:, cols]), dfree)
+        row += n
+    return out, (float(sol.x[-1]), float(np.sqrt(max(cov[-1, -1], 0.0))), dfree)
 
 
 def identify_output_error(paths, base, model: VehicleModel, dofs, *, fit_buoyancy: bool = True,
                           select_segments: bool = False, tail: float = 1.5, dt: float = 0.01,
-                          max_delay: float = 0.1, delay: float | None = None, passes: int = 3):
-    """Per-DoF output-error fits over one or more recordings. Returns ({dof: OeFit}, notes)."""
+                          max_delay: float = 0.1, delay: float | None = None, passes: int = 3,
+                          fit_gain: bool = False):
+    """Per-DoF output-error fits over one or more recordings. Returns ({dof: OeFit}, notes, gain)
+    with gain None, or (k, se, dof) when ``fit_gain``: one thruster gain shared by all DoFs,
+    fitted jointly, the added masses then held at the base values (k and the added mass cannot
+    both be told apart from one DoF's data: dividing its equation by k changes only the known
+    rigid-body mass). The delay search then fits each DoF with its own gain, since a wrong gain
+    would otherwise be read as a longer delay."""
     from shore.identify import thrust_from_setpoints
 
     logs = [load_sensors(p, model) for p in paths]
@@ -350,7 +429,7 @@ def identify_output_error(paths, base, model: VehicleModel, dofs, *, fit_buoyanc
         if dof not in known_cache:
             known_cache[dof] = [_known_and_restoring(model, pc, i, ma, fit_V) for _, pc in pieces[dof]]
         f = _fit_dof(model, [pc for _, pc in pieces[dof]], tau_for(dof, dly), known_cache[dof], i, ma, V,
-                     fit_V, dt, float(model.M_RB[i, i]))
+                     fit_V, dt, float(model.M_RB[i, i]), fit_ma=not fit_gain, fit_k=fit_gain)
         f.dof, f.delay = dof, dly
         return f
 
@@ -378,15 +457,31 @@ def identify_output_error(paths, base, model: VehicleModel, dofs, *, fit_buoyanc
                 fits[dof] = fit(dof, fits[dof].delay if dof in fits else grid[0])
         known_cache.clear()
         for dof, f in fits.items():   # the next pass's coupling terms use these added masses
-            ma[DOF_INDEX[dof]] = f.theta[0]
-            if f.names[-1] == "displaced_volume":
-                V = float(f.theta[-1])
+            if f.names[0] == "added_mass":
+                ma[DOF_INDEX[dof]] = f.theta[0]
+            if "displaced_volume" in f.names:
+                V = float(f.theta[f.names.index("displaced_volume")])
     for dof, f in fits.items():
         if len(grid) > 1:
             if f.delay in (grid[0], grid[-1]):
                 notes.append(f"{dof}: the delay estimate sits at the edge of its range ({1000 * f.delay:.0f} ms)")
             notes.append(f"{dof}: command-to-measurement delay {1000 * f.delay:.0f} ms (output-error grid search)")
-    return fits, notes
+    gain = None
+    if fit_gain:
+        problems = {}
+        for dof, f in fits.items():
+            i = DOF_INDEX[dof]
+            fit_V = dof == "heave" and fit_buoyancy
+            kn = [_known_and_restoring(model, pc, i, ma, fit_V) for _, pc in pieces[dof]]
+            problems[dof] = _problem(model, [pc for _, pc in pieces[dof]], tau_for(dof, f.delay), kn, i, ma, V,
+                                     fit_V, dt, float(model.M_RB[i, i]), fit_ma=False)
+        scale = {d: max(math.sqrt(f.rss / max(1, f.n)), 1e-9) for d, f in fits.items()}
+        joint, gain = _fit_joint_gain(problems, scale)
+        for dof, (theta, cov, rss, n, cond, dfree) in joint.items():
+            f = fits[dof]
+            f.names, f.theta, f.cov, f.rss, f.condition, f.dfree = problems[dof].names, theta, cov, rss, cond, dfree
+        notes.append(f"thruster gain fitted jointly over {', '.join(fits)}; added masses held at the base values")
+    return fits, notes, gain
 
 
 __all__ = ["identify_output_error", "load_sensors", "has_sensor_data", "OeFit"]

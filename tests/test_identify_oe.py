@@ -41,16 +41,16 @@ def _doublets(t: float) -> float:
     return 0.0
 
 
-@pytest.fixture(scope="module")
-def synthetic(tmp_path_factory):
+def write_surge_log(path: Path, true: dict, gain: float = 1.0) -> VehicleModel:
+    """40 s of surge doublets: the setpoints, and the DVL / AHRS / depth samples of a vehicle
+    whose surge parameters are ``true`` and whose thrusters give ``gain`` x the nominal force."""
     base = load_vehicle(CONFIG)
     model = VehicleModel(base)
     names = model.thruster_names
     port, stbd = names.index("surge_port"), names.index("surge_starboard")
     rng = np.random.default_rng(3)
-    mass = model.M_RB[0, 0] + TRUE["added_mass"]
+    mass = model.M_RB[0, 0] + true["added_mass"]
     tc = model.thruster_time_constant
-    path = tmp_path_factory.mktemp("oe") / "surge.mcap"
     R_dvl = rotation_zyx(*base.sensors.dvl.orientation)
     T_end, dt = 40.0, 0.001
     f = np.zeros(model.n_thrusters)      # thruster forces (lagged)
@@ -69,7 +69,7 @@ def synthetic(tmp_path_factory):
                 rec.write(ch["thrusters/setpoints"], t, {"t": t, "setpoints": sp, "names": list(names)})
                 force = np.clip(np.asarray(model.thruster_map.setpoint_to_force(np.array([sp])), dtype=float)[0],
                                 -model.f_max_neg, model.f_max_pos)
-                pending.append((t + DELAY, force))
+                pending.append((t + DELAY, gain * force))
             while pending and pending[0][0] <= t + 1e-12:
                 cmd_force = pending.pop(0)[1]
             if k % 200 == 0:   # 5 Hz DVL
@@ -80,9 +80,15 @@ def synthetic(tmp_path_factory):
                 rec.write(ch["sensors/ahrs"], t, {"t": t, "roll_rad": 0.0, "pitch_rad": 0.0, "yaw_rad": 0.0,
                                                   "rate_radps": rng.normal(0.0, GYRO_NOISE, 3).tolist()})
             tau = float(model.T[0] @ f)
-            u += dt * (tau - TRUE["linear_damping"] * u - TRUE["quadratic_damping"] * u * abs(u)) / mass
+            u += dt * (tau - true["linear_damping"] * u - true["quadratic_damping"] * u * abs(u)) / mass
             f = cmd_force + (f - cmd_force) * math.exp(-dt / tc)
-    return path, model
+    return model
+
+
+@pytest.fixture(scope="module")
+def synthetic(tmp_path_factory):
+    path = tmp_path_factory.mktemp("oe") / "surge.mcap"
+    return path, write_surge_log(path, TRUE)
 
 
 def test_thrust_from_setpoints_is_the_exact_first_order_lag():
@@ -138,8 +144,8 @@ def test_identify_cli_writes_the_fitted_config(synthetic, tmp_path):
 
 def test_sensors_source_refuses_what_it_cannot_do(synthetic):
     path, _model = synthetic
-    with pytest.raises(ValueError, match="fit_gain"):
-        identify(path, source="sensors", fit_gain=True)
+    with pytest.raises(ValueError, match="fit_gain with fit_added_mass"):
+        identify(path, source="sensors", fit_gain=True, fit_added_mass=True)
     with pytest.raises(ValueError, match="source must be"):
         identify(path, source="gps")
 
@@ -149,3 +155,24 @@ def test_write_config_round_trip_from_the_sensor_fit(synthetic, tmp_path):
     res = identify(path, dofs=("surge",), vehicle=CONFIG)
     out = write_config(res, CONFIG, tmp_path / "v.toml")
     assert Path(out).read_text().count("identified (sensors") >= 3
+
+
+def test_output_error_fits_the_thruster_gain_with_the_added_mass_held(tmp_path):
+    """Thrusters at 85 % of the nominal map, added mass at the base value (13 kg): ``fit_gain``
+    recovers k and the damping; the written config scales the thruster model by k."""
+    path = tmp_path / "weak.mcap"
+    true = {"added_mass": 13.0, "linear_damping": 31.0, "quadratic_damping": 140.0}
+    write_surge_log(path, true, gain=0.85)
+    res = identify(path, dofs=("surge",), vehicle=CONFIG, fit_gain=True)
+    k = res.thruster_gain
+    print(k, {n: (e.value, e.se) for n, e in res.dofs["surge"].estimates.items()})
+    assert k is not None and k.value == pytest.approx(0.85, rel=0.01) and k.ci95[0] < k.value < k.ci95[1]
+    assert "added_mass" not in res.dofs["surge"].estimates
+    for name in ("linear_damping", "quadratic_damping"):
+        assert res.dofs["surge"].estimates[name].value == pytest.approx(true[name], rel=0.03), name
+    v = load_vehicle(write_config(res, CONFIG, tmp_path / "k.toml"))
+    nominal = load_vehicle(CONFIG)
+    assert v.thruster_model.max_force_positive == pytest.approx(k.value * nominal.thruster_model.max_force_positive)
+    # without the gain the same log reads as the equation divided by k: damping d / k
+    plain = identify(path, dofs=("surge",), vehicle=CONFIG)
+    assert plain.dofs["surge"].estimates["linear_damping"].value == pytest.approx(31.0 / 0.85, rel=0.03)
