@@ -13,9 +13,10 @@ Model (row i of M nudot + C(nu) nu + D(nu) nu + g(eta) = tau, as in :mod:`shore.
   the displaced volume V unknown and the submerged fraction ``frac`` from the measured depth.
 
 Unknowns per DoF: ``M_A[i, i]``, ``d_lin_i``, ``d_quad_i`` (heave: and V), plus one initial
-velocity per continuous piece of data; with ``fit_gain`` one thruster gain k (thrust k T f) shared
-by all DoFs, fitted jointly, the added masses then held at the base values. The ODE is integrated (RK4, ``dt``) from the logged thrust,
-and the simulated velocity is compared with the measurements at their own time stamps:
+velocity per continuous piece of data; with ``fit_gain`` one thruster gain k (thrust k T f)
+shared by all DoFs, fitted jointly, the added masses then held at the base values. The ODE is
+integrated (RK4, ``dt``) from the logged thrust, and the simulated velocity is compared with the
+measurements at their own time stamps:
 
 * surge / sway / heave: DVL bottom track, instrument frame, to the body origin:
   ``nu_1 = R_bs v_s - omega x r_dvl`` (``omega`` from the AHRS, interpolated to the ping);
