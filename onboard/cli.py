@@ -207,7 +207,9 @@ def run_daemon(
     vehicle_id: Optional[str] = typer.Option(None, "--vehicle-id", help="override vehicle.id"),
     role: str = typer.Option("all", help="all | control | perception (perception and control as "
                                          "separate processes, talking over zenoh topics only)"),
-    mission: str = typer.Option("none", help="none | wall-follow (Control Scenario II)"),
+    mission: str = typer.Option("none", help="none | wall-follow (Control Scenario II) | excitation "
+                                              "(doublets for auv identify; the run ends with it)"),
+    excite: str = typer.Option("surge,sway,heave,yaw", "--excite", help="with --mission excitation: the DoFs"),
 ) -> None:
     """The onboard daemon. SIGINT/SIGTERM zero the thrusters, then close the recording."""
     import dataclasses
@@ -230,8 +232,25 @@ def run_daemon(
     rt = cfg.runtime
     if role not in ("all", "control", "perception"):
         raise typer.BadParameter("--role must be all, control or perception")
-    if mission not in ("none", "wall-follow"):
-        raise typer.BadParameter("--mission must be none or wall-follow")
+    if mission not in ("none", "wall-follow", "excitation"):
+        raise typer.BadParameter("--mission must be none, wall-follow or excitation")
+    excitation = None
+    if mission == "excitation":
+        from onboard.excitation import AXES4, NAV_ACCEL_NOISE, ExcitationMission, default_plan
+        from vehicle.model import VehicleModel
+
+        axes = tuple(a.strip() for a in excite.split(",") if a.strip())
+        if not axes or any(a not in AXES4 for a in axes):
+            raise typer.BadParameter("--excite: a comma-separated subset of surge, sway, heave, yaw")
+        excitation = ExcitationMission(segments=default_plan(VehicleModel(cfg.vehicle), axes), rest=4.0)
+        # the station-keeping EKF tuning would gate out the DVL pings of a thrust reversal
+        nav = dataclasses.replace(cfg.runtime.navigation, accel_noise=(NAV_ACCEL_NOISE,) * 3)
+        cfg = dataclasses.replace(cfg, runtime=dataclasses.replace(cfg.runtime, navigation=nav))
+        rt = cfg.runtime
+        if duration is None:
+            duration = excitation.total + 0.5
+        typer.echo(f"excitation of {', '.join(axes)}: {excitation.total:.0f} s; navigation accel_noise "
+                   f"{NAV_ACCEL_NOISE:g} for the run", err=True)
     if listen or vehicle_id or connect:
         z = dataclasses.replace(rt.zenoh, listen=(listen,)) if listen else rt.zenoh
         if connect:
@@ -254,12 +273,14 @@ def run_daemon(
             return await run_perception(cfg, clock, duration)
         typer.echo(json.dumps(run_clock(perception, lockstep=False), default=str))
         return
+    if excitation is not None and role != "all":
+        raise typer.BadParameter("--mission excitation runs in one process: --role all")
     if role == "control" and (no_zenoh or mission != "wall-follow"):
         raise typer.BadParameter("--role control is the wall-follow mission over zenoh: "
                                  "use --mission wall-follow and keep zenoh on")
 
     async def main(clock):
-        mis, comps = None, []
+        mis, comps = excitation, []
         if mission == "wall-follow":
             from onboard.guidance import WallFollowMission, mission_component
             mis = WallFollowMission.from_config(cfg, remote=(role == "control"))
@@ -268,7 +289,7 @@ def run_daemon(
                 from onboard.perception.node import PerceptionNode
                 comps.insert(0, PerceptionNode(cfg))
         d = Daemon(cfg, clock, emulated=emulated, record=record, zenoh=not no_zenoh,
-                   controller=controller or ("position" if mis else None), mission=mis)
+                   controller=controller or ("position" if mission == "wall-follow" else None), mission=mis)
         d.components.extend(comps)
         return await d.run(duration=duration, install_signals=True)
 
@@ -308,6 +329,33 @@ def scenario_step(
     except (ConfigError, ValueError) as err:
         _fail(str(err))
     typer.echo(json.dumps(res))
+
+
+@scenario_app.command("excitation")
+def scenario_excitation(
+    out: Path = typer.Option(Path("runs/excitation.mcap"), help="MCAP recording (the input of auv identify)"),
+    excite: str = typer.Option("surge,sway,heave,yaw", "--excite", help="comma-separated DoFs"),
+    lockstep: bool = typer.Option(False, "--lockstep"),
+    config: Path = typer.Option(DEFAULT_VEHICLE, "--config"),
+    plant: Optional[Path] = typer.Option(None, "--plant", help="vehicle file simulated instead of --config's "
+                                                               "(a stand-in for the real vehicle)"),
+    seed: Optional[int] = typer.Option(None),
+) -> None:
+    """The identification excitation on the emulated vehicle, centred in the tank; the last line
+    is a JSON summary with the schedule."""
+    from shore.excitation import AXES4, run_excitation
+    from vehicle.params import load_vehicle
+
+    axes = tuple(a.strip() for a in excite.split(",") if a.strip())
+    if not axes or any(a not in AXES4 for a in axes):
+        raise typer.BadParameter("--excite: a comma-separated subset of surge, sway, heave, yaw")
+    try:
+        override = load_vehicle(_cfg_path(plant)) if plant is not None else None
+        res = run_excitation(_cfg_path(config), out, dofs=axes, vehicle_override=override, seed=seed,
+                             lockstep=lockstep)
+    except (ConfigError, ValueError) as err:
+        _fail(str(err))
+    typer.echo(json.dumps(res, default=float))
 
 
 @scenario_app.command("wall-follow")

@@ -176,3 +176,22 @@ def test_output_error_fits_the_thruster_gain_with_the_added_mass_held(tmp_path):
     # without the gain the same log reads as the equation divided by k: damping d / k
     plain = identify(path, dofs=("surge",), vehicle=CONFIG)
     assert plain.dofs["surge"].estimates["linear_damping"].value == pytest.approx(31.0 / 0.85, rel=0.03)
+
+
+def test_field_workflow_excitation_run_then_identify(tmp_path):
+    """What an operator runs on the vehicle: ``auv run --mission excitation`` (here on the
+    emulated nominal vehicle, lockstep), then ``auv identify`` on its recording."""
+    rec = tmp_path / "yaw.mcap"
+    p = subprocess.run([sys.executable, "-m", "onboard.cli", "run", "--emulated", "--lockstep", "--no-zenoh",
+                        "--mission", "excitation", "--excite", "yaw", "--out", str(rec)],
+                       capture_output=True, text=True, timeout=300)
+    assert p.returncode == 0, p.stderr[-2000:]
+    summary = json.loads(p.stdout.strip().splitlines()[-1])
+    assert summary["safety"] == "none" and summary["recording"]["not_recorded"] == 0
+    q = subprocess.run([sys.executable, "-m", "onboard.cli", "identify", str(rec), "--dofs", "yaw", "--json"],
+                       capture_output=True, text=True, timeout=300)
+    assert q.returncode == 0, q.stderr[-2000:]
+    est = json.loads(q.stdout)["dofs"]["yaw"]["estimates"]
+    nominal = load_vehicle(CONFIG).hydrodynamics
+    for name in ("added_mass", "linear_damping", "quadratic_damping"):
+        assert est[name]["value"] == pytest.approx(getattr(nominal, name)[5], rel=0.03), name
