@@ -167,7 +167,16 @@ def _unwritable(tmp_path: Path, how: str) -> Path:
         (tmp_path / "runs").write_text("not a directory")
         return tmp_path / "runs" / "run.mcap"
     if os.geteuid() == 0:
-        pytest.skip("root ignores directory permissions; the parent-is-a-file case covers this")
+        # root ignores directory modes (CI runs as root); sysfs refuses new files even to root
+        probe = Path("/sys") / f"auv-probe-{os.getpid()}"
+        try:
+            open(probe, "wb").close()
+        except PermissionError:
+            return Path("/sys") / f"auv-test-{os.getpid()}.mcap"
+        except OSError as e:
+            pytest.skip(f"running as root and /sys gives {e.errno}, not EACCES: no way to deny a write here")
+        probe.unlink()
+        pytest.skip("running as root and /sys is writable: no way to deny a write here")
     d = tmp_path / "runs"
     d.mkdir()
     os.chmod(d, 0o500)
@@ -182,7 +191,7 @@ def test_unwritable_log_directory_daemon_starts_and_reports(tmp_path, published,
         d, late = run_daemon(_late_esc_commands, mission=StepMission(dof="north", amplitude=2.0, hold=1.0),
                              duration=20.0, record=path)
     finally:
-        if path.parent.is_dir():
-            os.chmod(path.parent, 0o700)   # let pytest clean it up
+        if how == "mode-0500" and path.parent.parent == tmp_path:
+            os.chmod(path.parent, 0o700)   # let pytest clean it up (never /sys, the root case)
     _check_reported_and_controlling(d, published, late, caplog, what)
     assert d.recorder.recorded == 0
