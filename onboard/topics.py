@@ -124,6 +124,11 @@ def markdown() -> str:
              "commands marked *query* are zenoh queries answered with `{\"ok\": ..., ...}`. Commands carry a",
              "sequence number and a `source`: one not above the last accepted for that command from that source",
              "is rejected as stale or replayed (`shore.client.stamp` derives it from the wall clock in µs).",
+             "They also carry `t` (the sender's wall clock, s since the epoch): a command without it, or",
+             "more than `[runtime.zenoh] command_max_age` (10 s) from the vehicle's clock, is refused.",
+             "Every command is also accepted on `cmd/<kind>/by/<identity>`, whose `source` must be",
+             "`<identity>` or `<identity>/<role>`; with access control on (docs/security.md) only these",
+             "keys exist and the ACL ties each to its certificate.",
              "MCAP channel names equal the key expressions; schemas below are the channel JSON Schemas.", "",
              "| key | dir | fields | description |", "|---|---|---|---|"]
     for k, (d, sch, desc) in TOPICS.items():
