@@ -626,8 +626,7 @@ def plot(
 def verify(
     a: Path = typer.Argument(..., help="first recording (e.g. simulation)"),
     b: Path = typer.Argument(..., help="second recording (e.g. the field run; settling relative to it)"),
-    source: str = typer.Option("auto", "--source",
-                               help="auto | sensors (output error on DVL/AHRS) | nav | truth (equation error)"),
+    source: str = typer.Option("nav", "--source", help="nav | truth"),
     overshoot_pp: float = typer.Option(2.0, "--overshoot-pp", help="max overshoot difference, percentage points"),
     settling_rel: float = typer.Option(0.1, "--settling-rel", help="max relative settling-time difference"),
     plot_png: Optional[Path] = typer.Option(None, "--plot", help="overlay PNG"),
@@ -636,11 +635,8 @@ def verify(
     """Compare two step-scenario recordings DoF by DoF (PASS / FLAG); exit code is always 0."""
     from shore.verify import Thresholds, format_table, plot as vplot, verify as run_verify
 
-    if source not in ("auto", "sensors", "nav", "truth"):
-        raise typer.BadParameter("--source must be auto, sensors, nav or truth")
-    dof_list = tuple(d.strip() for d in dofs.split(",") if d.strip())
-    if not dof_list or any(d not in ("surge", "sway", "heave", "yaw") for d in dof_list):
-        raise typer.BadParameter("--dofs: a comma-separated subset of surge, sway, heave, yaw")
+    if source not in ("nav", "truth"):
+        raise typer.BadParameter("--source must be nav or truth")
     for p in (a, b):
         if not p.exists():
             _fail(f"{p}: no such file")

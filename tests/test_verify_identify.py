@@ -146,3 +146,23 @@ def test_identified_model_matches_the_field_where_the_nominal_did_not(runs):
         assert ide.settling_rel_diff <= 0.10, ide
         assert ide.rms < nom.rms, (ide.rms, nom.rms)
         plot(ide_rep, runs["dir"] / f"verify_identified_field_{dof}.png")
+
+
+def test_verify_cli_prints_the_verdicts_and_the_figure(runs, tmp_path):
+    import json
+    import subprocess
+    import sys
+
+    a, b = runs["rec"]["nominal"]["north"], runs["rec"]["field"]["north"]
+    png = tmp_path / "v.png"
+    p = subprocess.run([sys.executable, "-m", "onboard.cli", "verify", str(a), str(b), "--json", "--plot", str(png)],
+                       capture_output=True, text=True, timeout=120)
+    assert p.returncode == 0, p.stderr
+    rep = json.loads(p.stdout)
+    assert rep["dofs"]["north"]["verdict"] == "FLAG" and png.stat().st_size > 10_000
+    same = subprocess.run([sys.executable, "-m", "onboard.cli", "verify", str(b), str(b), "--source", "truth"],
+                          capture_output=True, text=True, timeout=120)
+    assert same.returncode == 0 and "PASS" in same.stdout and "FLAG" not in same.stdout, same.stdout + same.stderr
+    bad = subprocess.run([sys.executable, "-m", "onboard.cli", "verify", str(a), str(b), "--source", "gps"],
+                         capture_output=True, text=True, timeout=120)
+    assert bad.returncode == 2
