@@ -16,10 +16,10 @@ def test_every_failsafe_row_names_an_existing_test_or_bench():
     assert numbers == list(range(1, len(rows) + 1)), numbers   # numbered 1..n, no gaps
     for row in rows:
         refs = re.findall(r"`(tests/[\w/]+\.py)::(\w+)", row)
-        benches = re.findall(r"`(bench/\w+\.py)", row)
-        assert refs or benches, row[:80]
+        files = re.findall(r"`((?:tests|bench)/[\w/]+\.py)", row)   # a whole test module, or a bench
+        assert refs or files, row[:80]
         for path, name in refs:
             src = (ROOT / path).read_text()
             assert re.search(rf"^(async )?def {name}\b", src, re.M), f"{path}::{name} (row {row.split('|')[1]})"
-        for path in benches:
+        for path in files:
             assert (ROOT / path).exists(), path
