@@ -298,4 +298,11 @@ def test_auv_fault_cli_against_a_daemon_on_loopback(tmp_path):
     t_inj = recs[0]["t"]
     before = max(h["framer"]["bytes_dropped"] for h in health if h["t_pub"] < t_inj)
     after = max(h["framer"]["bytes_dropped"] for h in health)
-    assert after - before >= 700 and health[-1]["healthy"]
+    states = [(round(h["t_pub"], 2), h["state"], h["healthy"]) for h in health if h["t_pub"] > t_inj - 2]
+    assert after - before >= 700, states
+    # the driver may resynchronise through a reconnect; it is streaming and healthy again before
+    # the end (the last message can be the shutdown's own state change, so not necessarily that one)
+    after_inj = [h for h in health if h["t_pub"] > t_inj]
+    bad = next((k for k, h in enumerate(after_inj) if not h["healthy"]), None)
+    later = after_inj if bad is None else after_inj[bad + 1:]
+    assert any(h["healthy"] and h["state"] == "streaming" for h in later), states
