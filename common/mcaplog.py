@@ -2,8 +2,9 @@
 
 Crash safety: chunks are small (64 KiB, zstd) and a chunk is also closed (and the file flushed)
 once it holds more than ``flush_interval`` (0.8 s) of log time, so a SIGKILL loses at most that
-plus the gap between two writes: under 1 s (``shared/reference/stack.md`` section 5.3). Timestamps are the caller's clock (virtual time in
-lockstep), so a lockstep recording is byte-identical across runs with the same seed.
+plus the gap between two writes: under 1 s (``shared/reference/stack.md`` section 5.3).
+Timestamps are the caller's clock (virtual time in lockstep), so a lockstep recording is
+byte-identical across runs with the same seed.
 """
 
 from __future__ import annotations
