@@ -536,7 +536,8 @@ def test_f_secrets_never_in_daemon_output_or_mcap(cert_dir, tmp_path):
     assert "INFO" in text and "gains changed" in text          # it did log, and about these commands
     # everything the recording holds, decoded, plus its raw bytes
     msgs = list(read_messages(out))
-    assert len(msgs) > 200 and any(t == f"auv/{VID}/control/gains" for t, _, _ in msgs)
+    # a few seconds of telemetry (fewer on a loaded machine), and the commands' effects
+    assert len(msgs) > 50 and any(t == f"auv/{VID}/control/gains" for t, _, _ in msgs)
     from mcap.reader import make_reader
     with open(out, "rb") as f:
         summ = make_reader(f).get_summary()

@@ -270,8 +270,10 @@ def test_auv_fault_cli_against_a_daemon_on_loopback(tmp_path):
     """The real ``auv fault`` code path (typer -> shore.faults -> zenoh -> the daemon), real time."""
     ep = f"tcp/127.0.0.1:{free_port()}"
     out = tmp_path / "faults.mcap"
+    # a long duration: the test stops the daemon itself once it has seen the recovery
     p = subprocess.Popen([sys.executable, "-m", "onboard.cli", "run", "--emulated", "--listen", ep,
-                          "--out", str(out), "--duration", "40"], stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+                          "--out", str(out), "--duration", "150"], stdout=subprocess.DEVNULL,
+                         stderr=subprocess.DEVNULL)
 
     def cli(*args):
         return subprocess.run([sys.executable, "-m", "onboard.cli", "fault", *args, "--connect", ep],
@@ -283,7 +285,17 @@ def test_auv_fault_cli_against_a_daemon_on_loopback(tmp_path):
         ok = cli("ahrs", "garbage", "--count", "700")
         refused = cli("thrusters", "esc_offline", "--index", "9")
         invalid = cli("micron", "bad_checksum", "--count", "1")
-        time.sleep(4.0)
+
+        def recovered() -> bool:   # an AHRS health record after the injection, streaming
+            recs_ = [m for _, _, m in read_messages(out, ["auv/g500/faults/injected"])]
+            if not recs_:
+                return False
+            return any(h["t_pub"] > recs_[0]["t"] + 1.0 and h["healthy"]
+                       for _, _, h in read_messages(out, ["auv/g500/health/ahrs"]))
+        t1 = time.monotonic()
+        while not recovered() and time.monotonic() - t1 < 60 and p.poll() is None:
+            time.sleep(0.5)
+        time.sleep(1.0)
     finally:
         p.terminate()
         p.wait(30)
