@@ -664,6 +664,8 @@ def identify(
     dofs: str = typer.Option("surge,sway,heave,yaw", "--dofs", help="comma-separated DoFs to identify"),
     fit_gain: bool = typer.Option(False, "--fit-gain",
                                   help="also fit one thruster gain k shared by the DoFs (added masses then held)"),
+    select: str = typer.Option("all", "--select", help="all | segments (each DoF's excitation segments only) | "
+                                                         "auto (segments when the log has the schedule)"),
 ) -> None:
     """Estimate added mass, damping (and buoyancy) per DoF with their confidence intervals."""
     from shore.identify import format_result, identify as run_identify, write_config
@@ -678,7 +680,7 @@ def identify(
             _fail(f"{p}: no such file")
     base = _cfg_path(vehicle)
     try:
-        res = run_identify(paths, source=source, vehicle=base, dofs=dof_list, fit_gain=fit_gain)
+        res = run_identify(paths, source=source, vehicle=base, dofs=dof_list, fit_gain=fit_gain, select=select)
     except (ValueError, ConfigError) as err:
         _fail(str(err))
     if as_json:

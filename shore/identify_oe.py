@@ -401,6 +401,9 @@ def identify_output_error(paths, base, model: VehicleModel, dofs, *, fit_buoyanc
     for dof, ps in pieces.items():
         if not ps:
             raise ValueError(f"{dof}: no continuous piece of sensor data of at least {MIN_PIECE_S:g} s")
+        if sum(int((pc.weight > 0).sum()) for _, pc in ps) < 20:
+            raise ValueError(f"{dof}: fewer than 20 samples selected (select='segments' needs that DoF's "
+                             "excitation segments in the recording)")
     ma = np.array(model.params.hydrodynamics.added_mass, dtype=float)
     V = float(model.params.rigid_body.displaced_volume)
     notes: list[str] = []

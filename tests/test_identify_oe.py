@@ -195,3 +195,9 @@ def test_field_workflow_excitation_run_then_identify(tmp_path):
     nominal = load_vehicle(CONFIG).hydrodynamics
     for name in ("added_mass", "linear_damping", "quadratic_damping"):
         assert est[name]["value"] == pytest.approx(getattr(nominal, name)[5], rel=0.03), name
+
+
+def test_segments_selection_without_a_schedule_is_a_clear_error(synthetic):
+    path, _model = synthetic
+    with pytest.raises(ValueError, match="segments"):
+        identify(path, dofs=("surge",), vehicle=CONFIG, select="segments")
