@@ -27,6 +27,14 @@ IDENTITY = typer.Option("shore", "--identity", envvar="AUV_IDENTITY",
                         help="with --tls-dir: the certificate to present (its CN), e.g. shore or viewer")
 
 
+def _dof_list(text: str, option: str) -> tuple[str, ...]:
+    """``"surge,yaw"`` -> ("surge", "yaw"): a non-empty subset of the four controlled DoFs."""
+    out = tuple(d.strip() for d in text.split(",") if d.strip())
+    if not out or any(d not in ("surge", "sway", "heave", "yaw") for d in out):
+        raise typer.BadParameter(f"{option}: a comma-separated subset of surge, sway, heave, yaw")
+    return out
+
+
 def _cfg_path(p: Path) -> Path:
     if p.exists() or p.is_absolute():
         return p
@@ -236,12 +244,10 @@ def run_daemon(
         raise typer.BadParameter("--mission must be none, wall-follow or excitation")
     excitation = None
     if mission == "excitation":
-        from onboard.excitation import AXES4, NAV_ACCEL_NOISE, ExcitationMission, default_plan
+        from onboard.excitation import NAV_ACCEL_NOISE, ExcitationMission, default_plan
         from vehicle.model import VehicleModel
 
-        axes = tuple(a.strip() for a in excite.split(",") if a.strip())
-        if not axes or any(a not in AXES4 for a in axes):
-            raise typer.BadParameter("--excite: a comma-separated subset of surge, sway, heave, yaw")
+        axes = _dof_list(excite, "--excite")
         excitation = ExcitationMission(segments=default_plan(VehicleModel(cfg.vehicle), axes), rest=4.0)
         # the station-keeping EKF tuning would gate out the DVL pings of a thrust reversal
         nav = dataclasses.replace(cfg.runtime.navigation, accel_noise=(NAV_ACCEL_NOISE,) * 3)
@@ -343,12 +349,10 @@ def scenario_excitation(
 ) -> None:
     """The identification excitation on the emulated vehicle, centred in the tank; the last line
     is a JSON summary with the schedule."""
-    from shore.excitation import AXES4, run_excitation
+    from shore.excitation import run_excitation
     from vehicle.params import load_vehicle
 
-    axes = tuple(a.strip() for a in excite.split(",") if a.strip())
-    if not axes or any(a not in AXES4 for a in axes):
-        raise typer.BadParameter("--excite: a comma-separated subset of surge, sway, heave, yaw")
+    axes = _dof_list(excite, "--excite")
     try:
         override = load_vehicle(_cfg_path(plant)) if plant is not None else None
         res = run_excitation(_cfg_path(config), out, dofs=axes, vehicle_override=override, seed=seed,
@@ -672,9 +676,7 @@ def identify(
 
     if source not in ("auto", "sensors", "nav", "truth"):
         raise typer.BadParameter("--source must be auto, sensors, nav or truth")
-    dof_list = tuple(d.strip() for d in dofs.split(",") if d.strip())
-    if not dof_list or any(d not in ("surge", "sway", "heave", "yaw") for d in dof_list):
-        raise typer.BadParameter("--dofs: a comma-separated subset of surge, sway, heave, yaw")
+    dof_list = _dof_list(dofs, "--dofs")
     for p in paths:
         if not p.exists():
             _fail(f"{p}: no such file")

@@ -594,16 +594,12 @@ def _identify_sensors(paths, base: Vehicle, model: VehicleModel, dofs, *, fit_bu
                       select: str,
                       command_delay, iterations: int, min_excitation: float, max_condition: float) -> IdentResult:
     """The output-error fit on the raw DVL / AHRS / depth samples (:mod:`shore.identify_oe`)."""
-    from shore.identify_oe import identify_output_error, load_sensors
+    from shore.identify_oe import identify_output_error
 
-    have_schedule = select != "all" and all(load_sensors(p, model).schedule for p in paths)
-    if select == "segments" and not have_schedule:
-        raise ValueError("select='segments' needs recordings of an excitation mission (mission/state schedule)")
-    segs = have_schedule
     delay = None if command_delay == "auto" else float(command_delay)
-    oe, notes, gain = identify_output_error(paths, base, model, dofs, fit_buoyancy=fit_buoyancy,
-                                            select_segments=segs, tail=SEGMENT_TAIL, delay=delay, passes=iterations,
-                                            fit_gain=fit_gain)
+    oe, notes, gain, segs = identify_output_error(paths, base, model, dofs, fit_buoyancy=fit_buoyancy, select=select,
+                                                  tail=SEGMENT_TAIL, delay=delay, passes=iterations,
+                                                  fit_gain=fit_gain)
     fits = {}
     for dof, f in oe.items():
         se = np.sqrt(np.maximum(np.diag(f.cov), 0.0))

@@ -384,11 +384,13 @@ def _fit_joint_gain(problems: dict[str, _Problem], scale: dict[str, float]):
 
 
 def identify_output_error(paths, base, model: VehicleModel, dofs, *, fit_buoyancy: bool = True,
-                          select_segments: bool = False, tail: float = 1.5, dt: float = 0.01,
+                          select: str = "all", tail: float = 1.5, dt: float = 0.01,
                           max_delay: float = 0.1, delay: float | None = None, passes: int = 3,
                           fit_gain: bool = False):
-    """Per-DoF output-error fits over one or more recordings. Returns ({dof: OeFit}, notes, gain)
-    with gain None, or (k, se, dof) when ``fit_gain``: one thruster gain shared by all DoFs,
+    """Per-DoF output-error fits over one or more recordings. Returns ({dof: OeFit}, notes, gain,
+    segments_used). ``select``: ``"all"``, ``"segments"`` (each DoF on its excitation segments
+    plus ``tail`` s; the recordings must carry the schedule) or ``"auto"`` (segments when they
+    do). gain is None, or (k, se, dof) when ``fit_gain``: one thruster gain shared by all DoFs,
     fitted jointly, the added masses then held at the base values (k and the added mass cannot
     both be told apart from one DoF's data: dividing its equation by k changes only the known
     rigid-body mass). The delay search then fits each DoF with its own gain, since a wrong gain
@@ -396,6 +398,10 @@ def identify_output_error(paths, base, model: VehicleModel, dofs, *, fit_buoyanc
     from shore.identify import thrust_from_setpoints
 
     logs = [load_sensors(p, model) for p in paths]
+    have_schedule = all(lg.schedule for lg in logs)
+    if select == "segments" and not have_schedule:
+        raise ValueError("select='segments' needs recordings of an excitation mission (mission/state schedule)")
+    select_segments = select != "all" and have_schedule
     pieces = {dof: [(li, pc) for li, lg in enumerate(logs) for pc in _pieces(lg, dof, dt, select_segments, tail)]
               for dof in dofs}
     for dof, ps in pieces.items():
@@ -485,7 +491,7 @@ def identify_output_error(paths, base, model: VehicleModel, dofs, *, fit_buoyanc
             f = fits[dof]
             f.names, f.theta, f.cov, f.rss, f.condition, f.dfree = problems[dof].names, theta, cov, rss, cond, dfree
         notes.append(f"thruster gain fitted jointly over {', '.join(fits)}; added masses held at the base values")
-    return fits, notes, gain
+    return fits, notes, gain, select_segments
 
 
 __all__ = ["identify_output_error", "load_sensors", "has_sensor_data", "OeFit"]
