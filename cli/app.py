@@ -129,6 +129,12 @@ def _usage_message(e: Exception) -> str:
     return f"{msg} (see '{ctx.command_path} -h')" if ctx is not None else msg
 
 
+# optional dependencies (pyproject extras) by top-level module: a command that needs one on an
+# install without it says which extra to install
+EXTRAS = {"matplotlib": "shore", "control": "shore", "scipy": "shore", "cryptography": "shore",
+          "pygame": "gamepad", "dask": "campaign", "distributed": "campaign"}
+
+
 def _error(msg: str, code: int, debug: bool) -> int:
     if debug:
         traceback.print_exc()
@@ -154,6 +160,12 @@ def run_app(argv: Sequence[str] | None = None) -> int:
         return _error(e.format_message(), e.exit_code, debug)
     except ConfigError as e:
         return _error(str(e), 2, debug)
+    except ModuleNotFoundError as e:
+        extra = EXTRAS.get((e.name or "").split(".")[0])
+        if extra is None:
+            return _error(f"{type(e).__name__}: {e}", 1, debug)
+        return _error(f"{e.name} is not installed (an optional dependency): pip install 'auv-onboard[{extra}]'",
+                      1, debug)
     except (KeyboardInterrupt, typer.Abort):
         sys.stderr.write("auv: interrupted\n")
         return 130

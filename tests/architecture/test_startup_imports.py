@@ -1,8 +1,9 @@
 """Start-up: ``auv run`` and the scenarios do not import the heavy modules they do not use
 (python-control, scipy.signal, scipy.stats, matplotlib: together about 2 s of start-up).
 
-Each command runs in a fresh interpreter (the gain cache warm, in a temporary cache dir); the
-check is on ``sys.modules`` at its end, never on timings."""
+Each command runs in a fresh interpreter with an empty gain cache (a temporary cache dir): the
+default vehicle's gains are shipped, so none derives them. The check is on ``sys.modules`` at
+its end, never on timings."""
 
 from __future__ import annotations
 
@@ -40,16 +41,13 @@ def probe(args: list[str], cache: Path) -> dict:
 
 @pytest.fixture(scope="module")
 def cache(tmp_path_factory) -> Path:
-    d = tmp_path_factory.mktemp("xdg")
-    first = probe(COMMANDS["run"], d)       # a cold cache derives the gains (python-control)...
-    assert first["rc"] == 0 and "control" in first["loaded"]
-    assert list((d / "auv-onboard" / "gains").glob("*.json"))
-    return d
+    return tmp_path_factory.mktemp("xdg")
 
 
 @pytest.mark.timeout(900)
 @pytest.mark.parametrize("name", sorted(COMMANDS))
 def test_heavy_modules_are_not_imported(name, cache):
-    r = probe(COMMANDS[name], cache)        # ...a warm one does not need it
+    r = probe(COMMANDS[name], cache)
     assert r["rc"] == 0
     assert r["loaded"] == [], f"auv {' '.join(COMMANDS[name])} imported {r['loaded']}"
+    assert not (cache / "auv-onboard").exists()    # shipped gains: nothing derived nor cached

@@ -96,7 +96,7 @@ class ControlConfig:
             from onboard.gnc.control.gain_cache import cache_key, cached_gains
             g = cached_gains(cache_key(*key, TuningTargets()),
                              lambda: derive_gains(model, self.rate, max_velocity=self.max_velocity,
-                                                  max_wrench=self.max_wrench))
+                                                  max_wrench=self.max_wrench), rate=self.rate)
             _GAIN_CACHE[key] = g
         for loop in LOOPS:
             ov: GainOverrides = getattr(self, loop)

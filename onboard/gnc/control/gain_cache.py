@@ -6,8 +6,15 @@ the velocity and wrench limits, the tuning targets and the tuning code itself. T
 a SHA-256 of all of them (the code as the bytes of ``tuning.py`` and ``pid.py``), so a changed
 config or a changed design rule misses and derives afresh.
 
-One JSON file per key in ``$XDG_CACHE_HOME/auv-onboard/gains`` (else ``~/.cache/auv-onboard``).
-Written to a temporary file and renamed (a reader never sees half a file; two processes writing
+Lookup: the entries shipped with the package (``derived/``: the default vehicle at the rates of
+:data:`SHIPPED_RATES`, so an onboard install without python-control -- the ``[shore]`` extra --
+runs the shipped vehicle), then one JSON file per key in ``$XDG_CACHE_HOME/auv-onboard/gains``
+(else ``~/.cache/auv-onboard``), then the derivation. Without python-control a key that is in
+neither raises :class:`GainsUnavailable` (one line: what to install). The shipped entries are
+regenerated with ``python -m onboard.gnc.control.gain_cache --write-shipped``; a test fails when
+they no longer match the code or the default vehicle.
+
+Cache files are written to a temporary file and renamed (a reader never sees half a file; two processes writing
 the same key write the same bytes). An entry that cannot be read or parsed, or whose content
 does not rebuild a :class:`ControlGains` for the same key, is ignored, derived again and
 rewritten. A cache directory that cannot be written only costs the derivation next time.
@@ -25,6 +32,7 @@ from dataclasses import fields
 from pathlib import Path
 from typing import Any, Callable
 
+from common.tomlconf import ConfigError
 from onboard.gnc.control.pid import PidGains
 from onboard.gnc.control.tuning import LOOPS, ControlGains, DofPlant, Prediction, TuningTargets
 
@@ -33,6 +41,23 @@ log = logging.getLogger(__name__)
 FORMAT = 1
 _CODE = (Path(__file__).with_name("tuning.py"), Path(__file__).with_name("pid.py"))
 _PID = ("kp", "ki", "kd", "i_limit", "out_limit")
+SHIPPED_DIR = Path(__file__).with_name("derived")
+SHIPPED_RATES = (10.0, 20.0, 50.0, 100.0)   # Hz: the default, the bench's 100 Hz, and round steps
+_TUNING_MODULES = ("control", "scipy", "matplotlib")   # what the derivation imports
+
+
+class GainsUnavailable(ConfigError):
+    """Gains that are neither shipped nor cached, on an install without the tuning maths."""
+
+    def __init__(self, rate: float, missing: str):
+        super().__init__("control", "rate", "")
+        self.message = (f"no derived gains for this vehicle at {rate:g} Hz (shipped: the default vehicle at "
+                        f"{', '.join(f'{r:g}' for r in SHIPPED_RATES)} Hz), and deriving them needs {missing}: "
+                        f"pip install 'auv-onboard[shore]' (derived once, then cached)")
+        self.args = (self.message,)
+
+    def __str__(self) -> str:
+        return self.message
 
 
 def cache_dir() -> Path:
@@ -110,18 +135,66 @@ def _write(path: Path, text: str) -> None:
         raise
 
 
-def cached_gains(key: str, derive: Callable[[], ControlGains], directory: Path | None = None) -> ControlGains:
-    """The gains for ``key`` from the cache, else ``derive()`` (then stored)."""
-    path = (directory or cache_dir()) / f"{key}.json"
+def _read(key: str, path: Path) -> ControlGains | None:
     try:
         return decode(key, path.read_text())
     except FileNotFoundError:
-        pass
+        return None
     except (OSError, ValueError, KeyError, TypeError, AttributeError) as e:  # corrupt: derive and rewrite
         log.warning("gain cache %s ignored (%s: %s); deriving again", path, type(e).__name__, e)
-    g = derive()
+        return None
+
+
+def cached_gains(key: str, derive: Callable[[], ControlGains], directory: Path | None = None,
+                 shipped: Path | None = SHIPPED_DIR, rate: float = math.nan) -> ControlGains:
+    """The gains for ``key``: shipped, else from the cache, else ``derive()`` (then stored).
+    ``rate`` only names the case in :class:`GainsUnavailable`."""
+    if shipped is not None and (g := _read(key, shipped / f"{key}.json")) is not None:
+        return g
+    path = (directory or cache_dir()) / f"{key}.json"
+    if (g := _read(key, path)) is not None:
+        return g
+    try:
+        g = derive()
+    except ModuleNotFoundError as e:
+        if (e.name or "").split(".")[0] not in _TUNING_MODULES:
+            raise
+        raise GainsUnavailable(rate, e.name) from e
     try:
         _write(path, encode(key, g))
     except OSError as e:
         log.info("gain cache not written (%s)", e)
     return g
+
+
+def shipped_entries() -> dict[str, ControlGains]:
+    """{key: gains} the package ships: the default vehicle and limits at :data:`SHIPPED_RATES`."""
+    from onboard.gnc.control.tuning import MAX_VELOCITY, MAX_WRENCH, derive_gains
+    from vehicle.model import VehicleModel
+    from vehicle.params import load_vehicle
+
+    vehicle = load_vehicle()
+    model = VehicleModel(vehicle)
+    return {cache_key(vehicle, r, MAX_VELOCITY, MAX_WRENCH, TuningTargets()): derive_gains(model, r)
+            for r in SHIPPED_RATES}
+
+
+def write_shipped(directory: Path = SHIPPED_DIR) -> list[Path]:
+    """Derive the shipped entries afresh; entries of other keys (an older design) are removed."""
+    entries = shipped_entries()
+    for old in directory.glob("*.json"):
+        if old.stem not in entries:
+            old.unlink()
+    out = []
+    for key, g in entries.items():
+        _write(directory / f"{key}.json", encode(key, g) + "\n")
+        out.append(directory / f"{key}.json")
+    return out
+
+
+if __name__ == "__main__":
+    import sys
+    if sys.argv[1:] != ["--write-shipped"]:
+        sys.exit("usage: python -m onboard.gnc.control.gain_cache --write-shipped")
+    for p in write_shipped():
+        print(p)

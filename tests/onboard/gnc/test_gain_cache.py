@@ -73,15 +73,60 @@ def test_control_config_uses_the_cache_dir(tmp_path, monkeypatch, vehicle, gains
     assert gc.cache_dir() == tmp_path / "auv-onboard" / "gains"
     _GAIN_CACHE.clear()
     model = VehicleModel(vehicle)
-    g = ControlConfig().gains(model)
-    assert g == gains
+    assert ControlConfig().gains(model) == gains          # 20 Hz: shipped, nothing written
+    assert not (tmp_path / "auv-onboard").exists()
+    _GAIN_CACHE.clear()
+    # a rate that is not shipped: derived and cached, then read back
+    g = ControlConfig(rate=25.0).gains(model)
     files = list((tmp_path / "auv-onboard" / "gains").glob("*.json"))
-    assert len(files) == 1 and files[0].stem == key(vehicle)
+    assert g.rate == 25.0 and len(files) == 1 and files[0].stem == key(vehicle, rate=25.0)
     _GAIN_CACHE.clear()
-    # a changed rate misses the cache: a second entry, derived for that rate
-    g2 = ControlConfig(rate=25.0).gains(model)
-    assert g2.rate == 25.0 and len(list(files[0].parent.glob("*.json"))) == 2
+    assert ControlConfig(rate=25.0).gains(model) == g
     _GAIN_CACHE.clear()
+
+
+def test_shipped_entries_are_the_current_derivation(vehicle):
+    """The files under derived/ are what the code derives today for the default vehicle (else:
+    python -m onboard.gnc.control.gain_cache --write-shipped)."""
+    fresh = gc.shipped_entries()
+    assert sorted(p.stem for p in gc.SHIPPED_DIR.glob("*.json")) == sorted(fresh), \
+        "stale shipped gains: run python -m onboard.gnc.control.gain_cache --write-shipped"
+    for k, g in fresh.items():
+        shipped = gc.decode(k, (gc.SHIPPED_DIR / f"{k}.json").read_text())
+        assert shipped.rate in gc.SHIPPED_RATES and shipped.plants == g.plants and shipped.targets == g.targets
+        for loop in ("velocity", "pose", "position"):
+            for dof, pg in g.loop(loop).items():
+                for name in ("kp", "ki", "kd", "i_limit", "out_limit"):
+                    assert getattr(shipped.loop(loop)[dof], name) == pytest.approx(getattr(pg, name), rel=1e-9)
+                assert shipped.predictions[loop][dof].overshoot_pct == pytest.approx(
+                    g.predictions[loop][dof].overshoot_pct, rel=1e-6, abs=1e-9)
+
+
+def test_without_the_tuning_maths_shipped_gains_load_and_others_say_what_to_install(tmp_path, monkeypatch,
+                                                                                   vehicle, gains):
+    import builtins
+    real_import = builtins.__import__
+
+    def no_control(name, *a, **kw):
+        if name.split(".")[0] == "control":
+            raise ModuleNotFoundError(f"No module named {name!r}", name=name)
+        return real_import(name, *a, **kw)
+    monkeypatch.setattr(builtins, "__import__", no_control)
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path))
+    _GAIN_CACHE.clear()
+    model = VehicleModel(vehicle)
+    try:
+        assert ControlConfig().gains(model) == gains
+        with pytest.raises(gc.GainsUnavailable) as e:
+            ControlConfig(rate=37.0).gains(model)
+        assert str(e.value) == ("no derived gains for this vehicle at 37 Hz (shipped: the default vehicle at 10, "
+                                "20, 50, 100 Hz), and deriving them needs control: pip install "
+                                "'auv-onboard[shore]' (derived once, then cached)")
+        # another missing module is not the tuning maths: it propagates as it is
+        with pytest.raises(ModuleNotFoundError):
+            gc.cached_gains("c" * 64, lambda: real_import("no_such_module_xyz"), tmp_path, rate=37.0)
+    finally:
+        _GAIN_CACHE.clear()
 
 
 def test_an_unwritable_cache_only_costs_the_derivation(tmp_path, gains):
