@@ -201,22 +201,33 @@ class Stamps:
         self.own_send = "send" in DvlEmulator.__dict__
         self.orig_dvl_send = orig_dvl_send = DvlEmulator.send
         self.orig_can_send = orig_can_send = CanTransport.send
+        self.orig_can_send_nowait = orig_can_send_nowait = CanTransport.send_nowait
 
         async def dvl_send(emu, data, data_frame=False):
             await orig_dvl_send(emu, data, data_frame)
             if emu.pinging:  # while pinging the unit only sends ensembles
                 pr.dvl_writes.append(time.perf_counter())  # the ensemble's last byte is in the pty
 
-        async def can_send(tr, can_id, data, extended=True):
-            await orig_can_send(tr, can_id, data, extended)
+        def stamp(can_id, data):
             if data and data[-1] & 0x40:  # end of transfer
                 cid = parse_can_id(can_id)
                 if not cid.service and cid.data_type_id == RawCommand.DTID and cid.source_node_id == raw_node:
                     pr.raw.append(time.perf_counter())
 
+        async def can_send(tr, can_id, data, extended=True):
+            await orig_can_send(tr, can_id, data, extended)
+            stamp(can_id, data)
+
+        def can_send_nowait(tr, can_id, data, extended=True):  # the control tick's own send
+            sent = orig_can_send_nowait(tr, can_id, data, extended)
+            if sent:
+                stamp(can_id, data)
+            return sent
+
         if self.dvl:
             DvlEmulator.send = dvl_send
         CanTransport.send = can_send
+        CanTransport.send_nowait = can_send_nowait
         return self
 
     def __exit__(self, *exc) -> None:
@@ -226,6 +237,7 @@ class Stamps:
             else:
                 del DvlEmulator.send
         CanTransport.send = self.orig_can_send
+        CanTransport.send_nowait = self.orig_can_send_nowait
 
 
 async def one_case(clock: Clock, cfg: DaemonConfig, rate: float, warmup: float, seconds: float,
@@ -333,7 +345,6 @@ def latency(pr: Probe) -> dict[str, list[float]]:
     """Per DVL sample ingested in the window (s from the ensemble's last byte): to the ingest
     (a), to the next tick's start, to the RawCommand after that tick (b), to the next RawCommand."""
     starts = [s for s, _e in pr.ticks]
-    ends = [e for _s, e in pr.ticks]
     raw, writes = pr.raw, pr.dvl_writes
     out = {"a": [], "to_tick": [], "b": [], "next": []}
     used = set()
@@ -350,8 +361,9 @@ def latency(pr: Probe) -> dict[str, list[float]]:
         k = bisect.bisect_right(starts, h)  # first control tick that starts after the ingest
         if k < len(starts):
             out["to_tick"].append(starts[k] - w)
-            # its setpoints are in the first RawCommand sent after that tick returned
-            r = bisect.bisect_right(raw, ends[k])
+            # its setpoints are in the first RawCommand sent after that tick began (the tick
+            # writes it; when the transport cannot take it at once, the tx task does, after it)
+            r = bisect.bisect_right(raw, starts[k])
             if r < len(raw):
                 out["b"].append(raw[r] - w)
     return out
@@ -402,9 +414,21 @@ def yes(ok: bool) -> str:
     return "yes" if ok else "NO"
 
 
+def median_of(runs: list[dict]) -> dict:
+    """One case's runs as one row: every figure the median over the runs that have it (a run's
+    phase between the daemon's and the bridge's clocks, and the machine's load, differ per run)."""
+    out = dict(runs[0])
+    for k, v in runs[0].items():
+        if isinstance(v, (int, float)) and not isinstance(v, bool) and k not in ("rate", "command_rate"):
+            vals = [r[k] for r in runs if np.isfinite(r[k])]
+            out[k] = float(np.median(vals)) if vals else float("nan")
+    out["runs"] = len(runs)
+    return out
+
+
 def tables(results: list[dict]) -> dict[str, list[dict]]:
     base = lambda r: {"mode": r["mode"], "control_hz": r["rate"], "raw_cmd_hz": r["command_rate"],  # noqa: E731
-                      "load_1m": r["load_1m"]}
+                      "runs": r.get("runs", 1), "load_1m": r["load_1m"]}
     jitter = [{**base(r), "ticks": r["ticks"], "raw_p50_us": r["raw_jitter_p50_us"], "raw_p99_us": r["raw_jitter_p99_us"],
                "start_p99_us": r["start_jitter_p99_us"], "p50_us": r["jitter_p50_us"], "p99_us": r["jitter_p99_us"],
                "max_us": r["jitter_max_us"], "overruns": r["overruns"], "late_p50_us": r["late_p50_us"],
@@ -448,13 +472,14 @@ NOTES = [
     "The DVL emulator and the control loop tick on one clock with commensurate periods, so within one run"
     " their phase is fixed: to_tick and b are nearly constant (p50 ~ p99) and another run can draw another"
     " phase in [0, control period] (emulated: one process; hil: two processes started apart).",
-    "RawCommand goes out right after every control tick (ThrusterDriver.send_now), and at least"
+    "RawCommand goes out at the end of every control tick (ThrusterDriver.send_now writes it in the tick), and at least"
     " at the driver's command_rate as a keep-alive.",
     "process_pct = process_time / wall (all threads); main_thread_pct = the asyncio thread;"
     " control_tick_pct and plant_sim_pct are parts of it (thread_time).",
     "bridge_timing: per measurement frame of the bridge's AHRS, DVL and Micron, its last byte written -"
     " the deadline its emulator slept until (sim/timing), in the window.",
     "load_1m: the 1-minute load average at the end of the case's window (2 cores shared).",
+    "runs > 1 (--repeat): every figure of the row is the median over that many runs of the case.",
 ]
 
 
@@ -573,15 +598,17 @@ def main() -> None:
     ap.add_argument("--quick", action="store_true", help="one 100 Hz case per mode (--lockstep: short runs)")
     ap.add_argument("--lockstep", action="store_true", help="the stack's speed in virtual time instead")
     ap.add_argument("--repeat", type=int, default=0, help="--lockstep: processes per case, the best reported "
-                                                           "(default 3, --quick 1)")
+                                                           "(default 3, --quick 1); real time: runs per case, "
+                                                           "each figure the median over them (default 1)")
     args = ap.parse_args()
     if args.lockstep:
         if not 0 <= args.repeat <= 20:
             ap.error("--repeat must be in [1, 20] (0: the default)")
         lockstep_main(args)
         return
-    if not (0 < args.seconds <= 3600 and 0 <= args.warmup <= 600):
-        ap.error("--seconds must be in (0, 3600] and --warmup in [0, 600]")
+    if not (0 < args.seconds <= 3600 and 0 <= args.warmup <= 600 and 0 <= args.repeat <= 20):
+        ap.error("--seconds must be in (0, 3600], --warmup in [0, 600] and --repeat in [1, 20] (0: 1)")
+    repeat = max(1, args.repeat)
 
     cfg = load_config(CONFIG)
     emulated = [(100.0, None)] if args.quick else [(10.0, None), (20.0, None), (50.0, None), (100.0, None),
@@ -590,12 +617,13 @@ def main() -> None:
     results = []
     if args.mode in ("all", "emulated"):
         for rate, cmd in emulated:
-            res = run(lambda clock, r=rate, c=cmd: one_case(clock, cfg, r, args.warmup, args.seconds, c),
-                      lockstep=False)
-            results.append(analyse(res, args.seconds))
+            results.append(median_of([analyse(run(lambda clock, r=rate, c=cmd: one_case(
+                clock, cfg, r, args.warmup, args.seconds, c), lockstep=False), args.seconds)
+                for _ in range(repeat)]))
     if args.mode in ("all", "hil"):
         for rate, cmd in hil:
-            results.append(analyse(run_hil_case(rate, cmd, args.warmup, args.seconds), args.seconds))
+            results.append(median_of([analyse(run_hil_case(rate, cmd, args.warmup, args.seconds), args.seconds)
+                                      for _ in range(repeat)]))
     t = tables(results)
     if args.json:
         print(json.dumps({"benchmark": "runtime", "python": platform.python_version(),

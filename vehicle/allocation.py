@@ -11,6 +11,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 from vehicle.model import VehicleModel
 
@@ -42,24 +43,36 @@ class Allocator:
         self.order = [DOF_INDEX[d] for d in priority]
         if sorted(self.order) != list(range(6)):
             raise ValueError(f"priority must name each of the six DoFs once: {priority}")
+        self._order = np.asarray(self.order, dtype=np.int64)
         self.f_lo = -model.f_max_neg
         self.f_hi = model.f_max_pos
 
     def allocate(self, tau) -> Allocation:
-        tau = np.asarray(tau, dtype=float)
-        f = np.zeros(self.T.shape[1])
-        scale = np.ones(6)
-        for d in self.order:
-            if tau[d] == 0.0:
-                continue
-            df = self.T_pinv[:, d] * tau[d]
-            s = 1.0
-            for i in range(f.size):
-                if df[i] > 1e-12:
-                    s = min(s, max(0.0, (self.f_hi - f[i]) / df[i]))
-                elif df[i] < -1e-12:
-                    s = min(s, max(0.0, (self.f_lo - f[i]) / df[i]))
-            f = np.clip(f + s * df, self.f_lo, self.f_hi)
-            scale[d] = s
+        f, scale = _prioritised(np.asarray(tau, dtype=float), self.T_pinv, self._order,
+                                float(self.f_lo), float(self.f_hi))
         sp = self.model.thruster_map.force_to_setpoint(f)
         return Allocation(forces=f, setpoints=sp, achieved=self.T @ f, scale=scale)
+
+
+@njit(cache=True, nogil=True)
+def _prioritised(tau, T_pinv, order, f_lo, f_hi):
+    """(forces, scale per DoF): the DoFs added in ``order``, each scaled into what the earlier
+    ones left of [f_lo, f_hi] (compiled: the control tick's allocation in one call)."""
+    n = T_pinv.shape[0]
+    f = np.zeros(n)
+    df = np.empty(n)
+    scale = np.ones(6)
+    for d in order:
+        if tau[d] == 0.0:
+            continue
+        s = 1.0
+        for i in range(n):
+            df[i] = T_pinv[i, d] * tau[d]
+            if df[i] > 1e-12:
+                s = min(s, max(0.0, (f_hi - f[i]) / df[i]))
+            elif df[i] < -1e-12:
+                s = min(s, max(0.0, (f_lo - f[i]) / df[i]))
+        for i in range(n):
+            f[i] = min(max(f[i] + s * df[i], f_lo), f_hi)
+        scale[d] = s
+    return f, scale

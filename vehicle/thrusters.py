@@ -12,6 +12,7 @@ loaded), so it is tabulated once and interpolated. |s| below the polynomial's va
 from __future__ import annotations
 
 import numpy as np
+from numba import njit
 
 from vehicle.params import ThrusterModel
 
@@ -32,9 +33,13 @@ class ThrusterMap:
             self._fn, self._sn = fn, np.polyval(self._cn, fn)
 
     def force_to_setpoint(self, f: np.ndarray | float) -> np.ndarray:
-        f = np.clip(np.asarray(f, dtype=float), -self.f_max_neg, self.f_max_pos)
+        f = np.asarray(f, dtype=float)
         if self.cfg.map == "quadratic":
+            f = np.clip(f, -self.f_max_neg, self.f_max_pos)
             return np.where(f >= 0, np.sqrt(np.abs(f) / self.f_max_pos), -np.sqrt(np.abs(f) / self.f_max_neg))
+        if f.ndim == 1:  # the allocation's vector, every control tick: one compiled call
+            return _polynomial_setpoints(f, self._cp, self._cn, float(self.f_max_neg), float(self.f_max_pos))
+        f = np.clip(f, -self.f_max_neg, self.f_max_pos)
         sp = np.polyval(self._cp, np.abs(f))
         sn = -np.polyval(self._cn, np.abs(f))
         s = np.where(f > 0, sp, np.where(f < 0, sn, 0.0))
@@ -49,3 +54,25 @@ class ThrusterMap:
         fp = np.interp(a, self._sp, self._fp, left=0.0, right=self.f_max_pos)
         fn = np.interp(a, self._sn, self._fn, left=0.0, right=self.f_max_neg)
         return np.where(s > 0, fp, np.where(s < 0, -fn, 0.0))
+
+
+@njit(cache=True, nogil=True)
+def _polynomial_setpoints(f, cp, cn, f_max_neg, f_max_pos):
+    """force_to_setpoint of a vector: the same clip, Horner steps (np.polyval's order) and sign
+    rule, so the same bits."""
+    out = np.empty(f.size)
+    for i in range(f.size):
+        x = f[i]
+        if not (x > 0.0 or x < 0.0):  # 0 and NaN: no thrust (np.where's fall-through)
+            out[i] = 0.0
+            continue
+        x = min(max(x, -f_max_neg), f_max_pos)
+        c = cp if x > 0.0 else cn
+        a = abs(x)
+        y = 0.0
+        for k in range(c.size):
+            y = y * a + c[k]
+        if x < 0.0:
+            y = -y
+        out[i] = min(max(y, -1.0), 1.0)
+    return out

@@ -2,8 +2,10 @@
 
 The driver is the bus master of the ESC bank. It owns:
 
-* a **tx task** sending ``uavcan.equipment.esc.RawCommand`` (1030) from our node id after
-  every control tick (``send_now``) and, as a keep-alive, whenever none went out for
+* the **RawCommand** ``uavcan.equipment.esc.RawCommand`` (1030) from our node id, written by
+  the control tick itself (``send_now``: synchronously, so the command leaves at the end of the
+  tick, not one loop iteration later) whenever the transport takes it at once, else by the
+  **tx task**; the tx task also sends it, as a keep-alive, whenever none went out for
   1/``command_rate`` s plus a grace (1 ms; 5 % of the period above 50 Hz), so a keep-alive
   never doubles a tick due at the same instant (one RawCommand per tick); transfer ids
   incrementing mod 32, each carrying the latest
@@ -177,6 +179,8 @@ class ThrusterDriver(DriverLifecycle):
         self.last_measurement_t: float | None = None
         n = len(self.cfg.esc_node_ids)
         self._kick = asyncio.Event()  # set_setpoints -> send now
+        self._last_sent: float | None = None  # when the last RawCommand went out (either path)
+        self._tx_busy = False  # the tx task is between the frames of a transfer
         self._setpoints: tuple[float, ...] = (0.0,) * n
         self._setpoints_t: float | None = None
         self._tid = 0
@@ -203,8 +207,38 @@ class ThrusterDriver(DriverLifecycle):
             self._kick.set()  # send now: a RawCommand should not wait for the keep-alive tick
 
     def send_now(self) -> None:
-        """Send a RawCommand at once (the control tick calls this after set_setpoints)."""
-        self._kick.set()
+        """Send a RawCommand at once (the control tick calls this after set_setpoints): written
+        here when the transport takes every frame without waiting and the tx task is not in the
+        middle of a transfer; otherwise the tx task sends it (and finds any transport error)."""
+        tr = self.transport
+        if (tr is None or self._tx_busy or self.state not in (DriverState.STREAMING, DriverState.DEGRADED)
+                or not hasattr(tr, "send_nowait")):
+            self._kick.set()
+            return
+        self._check_silence(self.clock.now())
+        msg = RawCommand.from_setpoints(self.commanded())
+        frames = encode(msg, self.cfg.node_id, self._tid, self.cfg.priority)
+        try:
+            if not tr.send_nowait(frames[0].can_id, frames[0].data, True):
+                self._kick.set()
+                return
+            for f in frames[1:]:  # the socket took the first frame at once: it takes the rest
+                if not tr.send_nowait(f.can_id, f.data, True):
+                    raise TransportClosed(f"{self.port}: a transfer was cut after its first frame")
+        except TransportClosed as e:
+            self.last_error = f"send: {e or 'transport closed'}"
+            self._kick.set()  # the tx task meets the error and ends the session
+            return
+        self._kick.clear()  # set_setpoints' request is served: no second command from the tx task
+        self._sent(frames)
+
+    def _sent(self, frames) -> None:
+        self._tid = (self._tid + 1) & 0x1F
+        for f in frames:
+            self.counters.command_frames += 1
+            self.counters.bytes_written += len(f.data)
+        self.counters.commands_sent += 1
+        self._last_sent = self.clock.now()
 
     @property
     def setpoints(self) -> tuple[float, ...]:
@@ -283,12 +317,13 @@ class ThrusterDriver(DriverLifecycle):
     async def _send_command(self, tr, setpoints: Sequence[float]) -> None:
         msg = RawCommand.from_setpoints(setpoints)
         frames = encode(msg, self.cfg.node_id, self._tid, self.cfg.priority)
-        self._tid = (self._tid + 1) & 0x1F
-        for f in frames:
-            await tr.send(f.can_id, f.data, True)
-            self.counters.command_frames += 1
-            self.counters.bytes_written += len(f.data)
-        self.counters.commands_sent += 1
+        self._tx_busy = True
+        try:
+            for f in frames:
+                await tr.send(f.can_id, f.data, True)
+        finally:
+            self._tx_busy = False
+        self._sent(frames)
 
     async def _send_zeros(self, tr) -> None:
         period = 1.0 / self.cfg.command_rate
@@ -313,18 +348,21 @@ class ThrusterDriver(DriverLifecycle):
         period = 1.0 / self.cfg.command_rate + min(KEEPALIVE_GRACE, 0.05 / self.cfg.command_rate)
         self._kick.clear()  # this first command carries the latest setpoints already
         await self._send_command(tr, self.commanded())
-        last = self.clock.now()
         while True:
-            remaining = last + period - self.clock.now()
-            if remaining > 0 and not self._kick.is_set():
+            # the keep-alive is due ``period`` after the last command of either path (a tick
+            # that sent synchronously meanwhile moves it); ``now < due`` and ``due - now > 0``
+            # agree exactly in floating point, so this never spins
+            due = (self._last_sent if self._last_sent is not None else self.clock.now()) + period
+            now = self.clock.now()
+            if now < due and not self._kick.is_set():
                 try:
-                    async with asyncio.timeout(remaining):
+                    async with asyncio.timeout(due - now):
                         await self._kick.wait()
                 except TimeoutError:
                     pass
+                continue  # kicked, due, or moved by a synchronous send: look again
             self._kick.clear()
-            now = self.clock.now()
-            self._check_silence(now)
+            self._check_silence(self.clock.now())
             try:
                 await self._send_command(tr, self.commanded())
             except TransportClosed as e:
@@ -332,7 +370,6 @@ class ThrusterDriver(DriverLifecycle):
                 self.last_error = f"send: {e or 'transport closed'}"
                 self._set_state(DriverState.DISCONNECTED)  # unhealthy now, not after teardown
                 raise
-            last = now
 
     async def _rx_loop(self, tr) -> None:
         while True:

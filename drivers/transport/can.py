@@ -143,6 +143,31 @@ class CanTransport:
     def _now(self) -> float:
         return self.clock.now() if self.clock is not None else asyncio.get_running_loop().time()
 
+    def send_nowait(self, can_id: int, data: bytes, extended: bool = True) -> bool:
+        """Send one frame from synchronous code (the control tick): True when it went out,
+        False when it would have to wait (a socketcand server that has not taken the previous
+        bytes; then :meth:`send`); TransportClosed as :meth:`send`."""
+        if self.closed:
+            raise TransportClosed(f"{self.url}: closed")
+        if self.client is not None:
+            if not self.client.send_nowait(can_id, data, extended):
+                return False
+            self.sent += 1
+            return True
+        if self.spec["interface"] == "virtual":
+            self._send_virtual(can_id, bytes(data), extended)
+            return True
+        self._send_bus(can_id, data, extended)
+        return True
+
+    def _send_bus(self, can_id: int, data: bytes, extended: bool) -> None:
+        msg = can.Message(arbitration_id=can_id, data=data, is_extended_id=extended)
+        try:
+            self.bus.send(msg)
+        except (can.CanError, OSError) as e:
+            raise TransportClosed(f"{self.url}: send failed: {e}") from e
+        self.sent += 1
+
     async def send(self, can_id: int, data: bytes, extended: bool = True) -> None:
         if self.closed:
             raise TransportClosed(f"{self.url}: closed")
@@ -153,12 +178,7 @@ class CanTransport:
         if self.spec["interface"] == "virtual":
             self._send_virtual(can_id, bytes(data), extended)
             return
-        msg = can.Message(arbitration_id=can_id, data=data, is_extended_id=extended)
-        try:
-            self.bus.send(msg)
-        except (can.CanError, OSError) as e:
-            raise TransportClosed(f"{self.url}: send failed: {e}") from e
-        self.sent += 1
+        self._send_bus(can_id, data, extended)
 
     def _send_virtual(self, can_id: int, data: bytes, extended: bool) -> None:
         """python-can's VirtualBus.send (4.6: every other queue on the channel, in order, a copy

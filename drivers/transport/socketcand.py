@@ -151,6 +151,16 @@ class SocketcandClient:
             else:
                 st.ignored += 1
 
+    def send_nowait(self, can_id: int, data: bytes, extended: bool = True) -> bool:
+        """Write one ``< send >`` without waiting, when the socket has taken everything written
+        before (an empty write buffer); False, nothing written, when it has not (then
+        :meth:`send` waits for it, within ``send_timeout``)."""
+        if self.closed or self.writer.is_closing() or self.writer.transport.get_write_buffer_size():
+            return False
+        self._write(encode(Send(can_id, bytes(data), extended)))
+        self.stats.frames_out += 1
+        return True
+
     async def send(self, can_id: int, data: bytes, extended: bool = True) -> None:
         """Write one ``< send >``; ValueError for an id or a length CAN cannot carry."""
         self._write(encode(Send(can_id, bytes(data), extended)))

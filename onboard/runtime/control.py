@@ -165,7 +165,7 @@ class ControlLoop:
         pub = self.d.publisher.publish_lazy   # built only when someone listens
 
         def control_state() -> dict:
-            dofs = {k: DofDiag(**v) for k, v in diag.get("dofs", {}).items()}
+            dofs = {k: DofDiag(**v.to_json()) for k, v in diag.get("dofs", {}).items()}
             rest = {k: v for k, v in diag.items() if k != "dofs"}  # "note"; anything else is a TypeError
             return payload(ControlState(t=t, controller=self.controller_name, wrench=Wrench(*tau.tolist()),
                                         dofs=dofs, **rest))

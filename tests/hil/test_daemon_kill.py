@@ -44,7 +44,9 @@ def test_sigkill_of_the_daemon_stops_the_bridges_escs_within_their_command_timeo
         assert bridge.alive(), bridge.stderr()[-3000:]
         period = 1.0 / 10.0                         # [bridge] esc_rate
         t_last = max(e["last_command_t"] for e in esc[-1]["escs"])
-        assert t_kill - 0.25 < t_last <= t_kill + 0.01, (t_last - t_kill)   # commanding at 20 Hz until killed
+        # commanding at 20 Hz until killed (a command already on its way arrives after the
+        # kill: SIGKILL, the socket and the bridge's own scheduling take up to SLACK)
+        assert t_kill - 0.25 < t_last <= t_kill + SLACK, (t_last - t_kill)
         before = [m for m in esc if m["t"] <= t_last]
         assert any(abs(e["rpm"]) >= 100 for e in before[-1]["escs"]), before[-1]
         after = [m for m in esc if m["t"] > t_last]

@@ -56,7 +56,8 @@ class RuntimeController:
             ref = Reference(**dict(axes.values()), **{f"enable_{a}": a in axes for a in CONTROLLED})
             w = ctl.update(t, ref, nav)
             tau += np.asarray(w.tau, dtype=float)
-            diag["dofs"].update({dof: dg.to_json() for dof, dg in w.dofs.items() if dof in axes})
+            # the DofDiag objects: turned into payloads only when control/state is built
+            diag["dofs"].update({dof: dg for dof, dg in w.dofs.items() if dof in axes})
         return tau, diag
 
     @staticmethod

@@ -87,6 +87,7 @@ from common.tomlconf import q
 from messages.base import payload
 from messages.nav import NavState as NavMessage
 from messages.sensors import AhrsSample, DepthSample, DvlSample
+from onboard.gnc.navigation.kernels import predict, rotate_by_rate
 from vehicle.model import cross3, euler_zyx, rotation_zyx
 from vehicle.params import SensorMount
 
@@ -195,19 +196,6 @@ class NavCounters:
 
 
 # --------------------------------------------------------------------------- helpers
-
-
-def _skew(w: np.ndarray) -> np.ndarray:
-    return np.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]])
-
-
-def _expm_so3(phi: np.ndarray) -> np.ndarray:
-    """Rotation exp([phi]x) (Rodrigues)."""
-    a = float(np.linalg.norm(phi))
-    K = _skew(phi)
-    if a < 1e-9:
-        return np.eye(3) + K
-    return np.eye(3) + (math.sin(a) / a) * K + ((1.0 - math.cos(a)) / (a * a)) * (K @ K)
 
 
 def _finite(*xs: Any) -> bool:
@@ -473,19 +461,11 @@ class Navigator:
         dt = min(max(t - att.t, -lim), lim)
         if dt == 0.0 or not att.omega.any():
             return att.R
-        return att.R @ _expm_so3(att.omega * dt)
+        return rotate_by_rate(att.R, att.omega, dt)
 
     def _predicted(self, x: np.ndarray, P: np.ndarray, t0: float, t1: float) -> tuple[np.ndarray, np.ndarray]:
-        dt = t1 - t0
         R = self._attitude_at(0.5 * (t0 + t1))
-        F = np.eye(6)
-        F[0:3, 3:6] = R * dt
-        x = x.copy()
-        x[0:3] += R @ x[3:6] * dt
-        G = np.vstack((0.5 * dt * dt * R, dt * np.eye(3)))
-        Q = (G * np.asarray(self.cfg.accel_noise)) @ G.T / dt
-        P = F @ P @ F.T + Q
-        return x, 0.5 * (P + P.T)
+        return predict(x, P, R, t1 - t0, np.asarray(self.cfg.accel_noise, dtype=float))
 
     @property
     def rejection_streak(self) -> dict[str, int]:
