@@ -213,7 +213,8 @@ def test_lockstep_commands_status_timeout_and_faults():
 def test_lockstep_one_raw_command_per_control_tick(command_rate):
     """A control loop ticking at 20 Hz (set_setpoints + send_now, as the daemon's tick does)
     with the keep-alive at 20 or 10 Hz: one RawCommand per tick, none in between; a keep-alive
-    due at the same instant as a tick does not add a second one."""
+    due at the same instant as a tick does not add a second one. The tick's command is written
+    by send_now itself, before the tick hands the loop back."""
     async def main(clock):
         ch = channel()
         mon = Monitor(ch, clock)
@@ -221,9 +222,12 @@ def test_lockstep_one_raw_command_per_control_tick(command_rate):
         drv.set_setpoints(SP)
         task = asyncio.create_task(drv.run())
         ticks = 0
+        in_tick = 0
         async for k, _t in clock.ticker(0.05):
             drv.set_setpoints(tuple(s * (1 - 0.01 * k) for s in SP))
+            before = drv.counters.commands_sent
             drv.send_now()
+            in_tick += drv.counters.commands_sent - before
             ticks += 1
             if ticks == 40:
                 break
@@ -233,10 +237,11 @@ def test_lockstep_one_raw_command_per_control_tick(command_rate):
         await asyncio.wait_for(task, 5.0)
         cmds = [t for t, src, m in mon.log if src == 10 and isinstance(m, RawCommand)]
         await mon.close()
-        return ticks, sent, cmds
+        return ticks, sent, cmds, in_tick
 
-    ticks, sent, cmds = run(main, lockstep=True)
+    ticks, sent, cmds, in_tick = run(main, lockstep=True)
     assert sent == ticks + 1   # the session's first command, then one per tick
+    assert in_tick == ticks    # each written in its tick (the session was streaming from the first)
     gaps = np.diff(cmds[1:ticks + 1])
     assert gaps == pytest.approx([0.05] * (ticks - 1), abs=1e-6)
 
