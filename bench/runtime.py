@@ -218,10 +218,10 @@ class Stamps:
             await orig_can_send(tr, can_id, data, extended)
             stamp(can_id, data)
 
-        def can_send_nowait(tr, can_id, data, extended=True):  # the control tick's own send
-            sent = orig_can_send_nowait(tr, can_id, data, extended)
+        def can_send_nowait(tr, frames):  # the control tick's own send: one transfer
+            sent = orig_can_send_nowait(tr, frames)
             if sent:
-                stamp(can_id, data)
+                stamp(*frames[-1][:2])
             return sent
 
         if self.dvl:

@@ -46,6 +46,7 @@ class Allocator:
         self._order = np.asarray(self.order, dtype=np.int64)
         self.f_lo = -model.f_max_neg
         self.f_hi = model.f_max_pos
+        self.allocate(np.zeros(6))  # compile (or load) the kernels now, not in the first tick
 
     def allocate(self, tau) -> Allocation:
         f, scale = _prioritised(np.asarray(tau, dtype=float), self.T_pinv, self._order,

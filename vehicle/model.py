@@ -72,9 +72,11 @@ def wrap_angle(a: float) -> float:
 
 def rotation_zyx(phi: float, theta: float, psi: float) -> np.ndarray:
     """Body -> NED rotation R_zyx."""
-    cf, sf = np.cos(phi), np.sin(phi)
-    ct, st = np.cos(theta), np.sin(theta)
-    cp, sp = np.cos(psi), np.sin(psi)
+    # math on the three angles (numpy's ufuncs cost microseconds each on scalars: this runs
+    # on every AHRS sample and control tick)
+    cf, sf = math.cos(phi), math.sin(phi)
+    ct, st = math.cos(theta), math.sin(theta)
+    cp, sp = math.cos(psi), math.sin(psi)
     return np.array([
         [cp * ct, -sp * cf + cp * st * sf, sp * sf + cp * cf * st],
         [sp * ct, cp * cf + sf * st * sp, -cp * sf + st * sp * cf],
@@ -167,6 +169,8 @@ class VehicleModel:
         the vehicle file's V (identification fits it)."""
         eta = np.asarray(eta)
         B0 = self.B if displaced_volume is None else self.rho * self.gravity * displaced_volume
+        if eta.ndim == 1:
+            return self._restoring_one(eta, B0)
         W, B = self.W, B0 * self.submerged_fraction(eta[..., 2])
         xg, yg, zg = self.r_g
         xb, yb, zb = self.r_b
@@ -180,6 +184,24 @@ class VehicleModel:
             (zg * W - zb * B) * st + (xg * W - xb * B) * ct * cf,
             -(xg * W - xb * B) * ct * sf - (yg * W - yb * B) * st,
         ], axis=-1)
+
+    def _restoring_one(self, eta: np.ndarray, B0: float) -> np.ndarray:
+        """restoring() of one pose in scalar arithmetic (the controllers' feed-forward, every
+        tick): the same formula term by term."""
+        W = float(self.W)
+        B = float(B0) * min(1.0, max(0.0, 0.5 + float(eta[2]) / float(self.height)))
+        xg, yg, zg = (float(c) for c in self.r_g)
+        xb, yb, zb = (float(c) for c in self.r_b)
+        sf, cf = math.sin(eta[3]), math.cos(eta[3])
+        st, ct = math.sin(eta[4]), math.cos(eta[4])
+        return np.array([
+            (W - B) * st,
+            -(W - B) * ct * sf,
+            -(W - B) * ct * cf,
+            -(yg * W - yb * B) * ct * cf + (zg * W - zb * B) * ct * sf,
+            (zg * W - zb * B) * st + (xg * W - xb * B) * ct * cf,
+            -(xg * W - xb * B) * ct * sf - (yg * W - yb * B) * st,
+        ])
 
     def heave_restoring_terms(self, eta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(a, b) with the heave row of g(eta) = -a + V b for rows of poses (n, 6): the weight

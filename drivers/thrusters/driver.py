@@ -219,12 +219,9 @@ class ThrusterDriver(DriverLifecycle):
         msg = RawCommand.from_setpoints(self.commanded())
         frames = encode(msg, self.cfg.node_id, self._tid, self.cfg.priority)
         try:
-            if not tr.send_nowait(frames[0].can_id, frames[0].data, True):
+            if not tr.send_nowait([(f.can_id, f.data, True) for f in frames]):
                 self._kick.set()
                 return
-            for f in frames[1:]:  # the socket took the first frame at once: it takes the rest
-                if not tr.send_nowait(f.can_id, f.data, True):
-                    raise TransportClosed(f"{self.port}: a transfer was cut after its first frame")
         except TransportClosed as e:
             self.last_error = f"send: {e or 'transport closed'}"
             self._kick.set()  # the tx task meets the error and ends the session

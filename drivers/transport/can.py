@@ -40,6 +40,7 @@ import copy
 import queue
 import time
 import weakref
+from typing import Sequence
 from dataclasses import dataclass
 
 import can
@@ -143,21 +144,23 @@ class CanTransport:
     def _now(self) -> float:
         return self.clock.now() if self.clock is not None else asyncio.get_running_loop().time()
 
-    def send_nowait(self, can_id: int, data: bytes, extended: bool = True) -> bool:
-        """Send one frame from synchronous code (the control tick): True when it went out,
-        False when it would have to wait (a socketcand server that has not taken the previous
-        bytes; then :meth:`send`); TransportClosed as :meth:`send`."""
+    def send_nowait(self, frames: Sequence[tuple[int, bytes, bool]]) -> bool:
+        """Send the (can_id, data, extended) frames of one transfer from synchronous code (the
+        control tick): True when they all went out, False, none sent, when they would have to
+        wait (a socketcand server that has not taken the previous bytes; then :meth:`send`);
+        TransportClosed as :meth:`send`."""
         if self.closed:
             raise TransportClosed(f"{self.url}: closed")
         if self.client is not None:
-            if not self.client.send_nowait(can_id, data, extended):
+            if not self.client.send_nowait(frames):
                 return False
-            self.sent += 1
+            self.sent += len(frames)
             return True
-        if self.spec["interface"] == "virtual":
-            self._send_virtual(can_id, bytes(data), extended)
-            return True
-        self._send_bus(can_id, data, extended)
+        for can_id, data, extended in frames:
+            if self.spec["interface"] == "virtual":
+                self._send_virtual(can_id, bytes(data), extended)
+            else:
+                self._send_bus(can_id, data, extended)
         return True
 
     def _send_bus(self, can_id: int, data: bytes, extended: bool) -> None:

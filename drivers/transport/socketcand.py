@@ -28,6 +28,7 @@ import asyncio
 import socket
 from collections import deque
 from dataclasses import asdict, dataclass
+from typing import Sequence
 
 from drivers.transport.errors import TransportClosed
 from drivers.transport.socketcand_codec import (Error, Frame, Hi, Message, Ok, Open, Rawmode, Send,
@@ -151,14 +152,14 @@ class SocketcandClient:
             else:
                 st.ignored += 1
 
-    def send_nowait(self, can_id: int, data: bytes, extended: bool = True) -> bool:
-        """Write one ``< send >`` without waiting, when the socket has taken everything written
-        before (an empty write buffer); False, nothing written, when it has not (then
-        :meth:`send` waits for it, within ``send_timeout``)."""
+    def send_nowait(self, frames: Sequence[tuple[int, bytes, bool]]) -> bool:
+        """Write ``< send >`` for each (can_id, data, extended) in one write, without waiting,
+        when the socket has taken everything written before (an empty write buffer); False,
+        nothing written, when it has not (then :meth:`send` waits, within ``send_timeout``)."""
         if self.closed or self.writer.is_closing() or self.writer.transport.get_write_buffer_size():
             return False
-        self._write(encode(Send(can_id, bytes(data), extended)))
-        self.stats.frames_out += 1
+        self._write(b"".join(encode(Send(i, bytes(d), x)) for i, d, x in frames))
+        self.stats.frames_out += len(frames)
         return True
 
     async def send(self, can_id: int, data: bytes, extended: bool = True) -> None:

@@ -222,6 +222,9 @@ class Navigator:
     def __init__(self, cfg: NavConfig | None = None, dvl_mount: SensorMount | None = None,
                  depth_mount: SensorMount | None = None, ahrs_mount: SensorMount | None = None):
         self.cfg = cfg or NavConfig()
+        # compile (or load from numba's cache) the kernels now, not in the first control tick
+        predict(np.zeros(6), np.eye(6), np.eye(3), 0.01, np.ones(3))
+        rotate_by_rate(np.eye(3), np.zeros(3), 0.01)
         zero = SensorMount(position=(0.0, 0.0, 0.0))
         dvl_mount, depth_mount, ahrs_mount = dvl_mount or zero, depth_mount or zero, ahrs_mount or zero
         self.r_dvl = np.asarray(dvl_mount.position, dtype=float)
@@ -364,7 +367,7 @@ class Navigator:
             P = np.full((6, 6), math.nan)
         else:
             assert self.t is not None
-            x, P = self.x.copy(), self.P.copy()
+            x, P = self.x, self.P   # the prediction returns new arrays: the filter is not mutated
             if t > self.t:
                 x, P = self._predicted(x, P, self.t, t)
             a = ages["ahrs"]
@@ -384,17 +387,18 @@ class Navigator:
         if self._altitude is not None and ages["altitude"] is not None and ages["altitude"] <= cfg.altitude_timeout:
             altitude = self._altitude[1]
         rpy = att.rpy if att is not None else (math.nan,) * 3
-        om = att.omega if att is not None else np.full(3, math.nan)
-        sd = np.sqrt(np.clip(np.diag(P), 0.0, None)) if self.initialised else np.full(6, math.nan)
+        om = att.omega.tolist() if att is not None else [math.nan] * 3
+        # Python floats from here (tolist): cheaper than numpy scalars for what follows
+        sd = [math.sqrt(max(v, 0.0)) for v in P.diagonal().tolist()] if self.initialised else [math.nan] * 6
+        xs = x.tolist()
         return NavState(
-            t=float(t), north=float(x[0]), east=float(x[1]), down=float(x[2]),
+            t=float(t), north=xs[0], east=xs[1], down=xs[2],
             roll=rpy[0], pitch=rpy[1], yaw=rpy[2],
-            u=float(x[3]), v=float(x[4]), w=float(x[5]),
-            p=float(om[0]), q=float(om[1]), r=float(om[2]),
+            u=xs[3], v=xs[4], w=xs[5],
+            p=om[0], q=om[1], r=om[2],
             altitude=altitude, valid=not reasons, initialised=self.initialised,
             dead_reckoning=dead_reckoning, reasons=tuple(reasons), warnings=tuple(warnings),
-            position_std=(float(sd[0]), float(sd[1]), float(sd[2])),
-            velocity_std=(float(sd[3]), float(sd[4]), float(sd[5])),
+            position_std=(sd[0], sd[1], sd[2]), velocity_std=(sd[3], sd[4], sd[5]),
             ages=ages)
 
     # ---- internals ---------------------------------------------------------------------------
