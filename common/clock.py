@@ -113,12 +113,14 @@ class RealClock(Clock):
 
     # ``precise`` sleeps wake this long before the deadline and then hold the loop, busy, until
     # it passes: nothing else can start in that window, so a sensor callback that begins just
-    # before the deadline cannot make the tick late. The window covers one sensor callback as
-    # it runs in a real-time daemon (0.1-1 ms: the HIL bench's tick-start lateness p99 went
-    # from 0.45-1.0 ms with 0.4 ms to about 0.1 ms). Costs the window in CPU per tick: 10 % of
-    # a core at 100 Hz, 2 % at 20 Hz. Without fine timers (epoll: whole milliseconds) the
-    # window must cover the timer's rounding and yields instead of holding.
-    HOLD = 0.001
+    # before the deadline cannot make the tick late. Costs the window in CPU per tick (0.4 ms:
+    # 4 % of a core at 100 Hz). A 1 ms window was tried on the HIL bench: tick-start lateness
+    # p99 fell from 0.45-1.0 to about 0.1 ms, but the period jitter did not (the tick's own
+    # duration varies more), and a DVL ensemble arriving inside the longer window missed the
+    # tick it was aligned to (DVL -> RawCommand p99 7.5-9.7 ms instead of 3.4-6). Without fine
+    # timers (epoll: whole milliseconds) the window must cover the timer's rounding and yields
+    # instead of holding.
+    HOLD = 0.0004
 
     async def sleep_until(self, t: float, precise: bool = False) -> None:
         fine = getattr(asyncio.get_running_loop(), "fine_timers", False)
