@@ -10,8 +10,8 @@ The driver is the bus master of the ESC bank. It owns:
   never doubles a tick due at the same instant (one RawCommand per tick); transfer ids
   incrementing mod 32, each carrying the latest
   :meth:`ThrusterDriver.set_setpoints` (one normalised setpoint per ESC in COLA2 order, clipped
-  to [-1, 1], NaN -> 0, mapped to int14 +-8191 by the codec). The same tick checks for silent
-  ESCs, so the silence detection is as exact as the command period.
+  to [-1, 1], NaN -> 0, mapped to int14 +-8191 by the codec). Every command, on either path,
+  first checks for silent ESCs, so the silence detection is as exact as the command period.
 * an **rx task** feeding every frame to a :class:`TransferReassembler` and publishing
   :class:`EscStatusSample` (1034) and :class:`NodeStatusSample` (341) to the subscribers. It
   yields to the event loop after each transfer, so a burst of frames never holds the loop.

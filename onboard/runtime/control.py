@@ -50,7 +50,8 @@ class ControlLoop:
     # at once (acquisition, before the rules arm); afterwards the ticker's phase moves by at most
     # ALIGN_SLEW per ensemble, so no period changes by more than that (tracking). 2 ms: on the
     # HIL bench 1.5 ms let about one ensemble in a hundred arrive after its tick (DVL ->
-    # RawCommand p99 5.5-10.3 ms, a whole period added), 2 ms none (p99 4.0-4.6 ms, p50 3.4-3.7).
+    # RawCommand p99 5.5-10.3 ms, a whole period added), 2 ms none in three runs (p99 4.0-4.6 ms,
+    # p50 3.4-3.7).
     ALIGN_LAG = 0.002
     ALIGN_BAND = 0.0005
     ALIGN_SLEW = 0.0003
