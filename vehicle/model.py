@@ -171,37 +171,28 @@ class VehicleModel:
         B0 = self.B if displaced_volume is None else self.rho * self.gravity * displaced_volume
         if eta.ndim == 1:
             return self._restoring_one(eta, B0)
-        W, B = self.W, B0 * self.submerged_fraction(eta[..., 2])
-        xg, yg, zg = self.r_g
-        xb, yb, zb = self.r_b
-        sf, cf = np.sin(eta[..., 3]), np.cos(eta[..., 3])
-        st, ct = np.sin(eta[..., 4]), np.cos(eta[..., 4])
-        return np.stack([
-            (W - B) * st,
-            -(W - B) * ct * sf,
-            -(W - B) * ct * cf,
-            -(yg * W - yb * B) * ct * cf + (zg * W - zb * B) * ct * sf,
-            (zg * W - zb * B) * st + (xg * W - xb * B) * ct * cf,
-            -(xg * W - xb * B) * ct * sf - (yg * W - yb * B) * st,
-        ], axis=-1)
+        B = B0 * self.submerged_fraction(eta[..., 2])
+        return np.stack(self._g_terms(self.W, B, np.sin(eta[..., 3]), np.cos(eta[..., 3]),
+                                      np.sin(eta[..., 4]), np.cos(eta[..., 4])), axis=-1)
 
     def _restoring_one(self, eta: np.ndarray, B0: float) -> np.ndarray:
         """restoring() of one pose in scalar arithmetic (the controllers' feed-forward, every
-        tick): the same formula term by term."""
-        W = float(self.W)
+        tick): the same terms."""
         B = float(B0) * min(1.0, max(0.0, 0.5 + float(eta[2]) / float(self.height)))
+        return np.array(self._g_terms(float(self.W), B, math.sin(eta[3]), math.cos(eta[3]),
+                                      math.sin(eta[4]), math.cos(eta[4])))
+
+    def _g_terms(self, W, B, sf, cf, st, ct) -> tuple:
+        """The six rows of g(eta) from the weight, the buoyancy and the roll / pitch sines and
+        cosines (numbers or arrays alike)."""
         xg, yg, zg = (float(c) for c in self.r_g)
         xb, yb, zb = (float(c) for c in self.r_b)
-        sf, cf = math.sin(eta[3]), math.cos(eta[3])
-        st, ct = math.sin(eta[4]), math.cos(eta[4])
-        return np.array([
-            (W - B) * st,
-            -(W - B) * ct * sf,
-            -(W - B) * ct * cf,
-            -(yg * W - yb * B) * ct * cf + (zg * W - zb * B) * ct * sf,
-            (zg * W - zb * B) * st + (xg * W - xb * B) * ct * cf,
-            -(xg * W - xb * B) * ct * sf - (yg * W - yb * B) * st,
-        ])
+        return ((W - B) * st,
+                -(W - B) * ct * sf,
+                -(W - B) * ct * cf,
+                -(yg * W - yb * B) * ct * cf + (zg * W - zb * B) * ct * sf,
+                (zg * W - zb * B) * st + (xg * W - xb * B) * ct * cf,
+                -(xg * W - xb * B) * ct * sf - (yg * W - yb * B) * st)
 
     def heave_restoring_terms(self, eta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(a, b) with the heave row of g(eta) = -a + V b for rows of poses (n, 6): the weight
