@@ -40,8 +40,8 @@ import copy
 import queue
 import time
 import weakref
-from typing import Sequence
 from dataclasses import dataclass
+from typing import Sequence
 
 import can
 
