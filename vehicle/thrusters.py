@@ -37,13 +37,9 @@ class ThrusterMap:
         if self.cfg.map == "quadratic":
             f = np.clip(f, -self.f_max_neg, self.f_max_pos)
             return np.where(f >= 0, np.sqrt(np.abs(f) / self.f_max_pos), -np.sqrt(np.abs(f) / self.f_max_neg))
-        if f.ndim == 1:  # the allocation's vector, every control tick: one compiled call
-            return _polynomial_setpoints(f, self._cp, self._cn, float(self.f_max_neg), float(self.f_max_pos))
-        f = np.clip(f, -self.f_max_neg, self.f_max_pos)
-        sp = np.polyval(self._cp, np.abs(f))
-        sn = -np.polyval(self._cn, np.abs(f))
-        s = np.where(f > 0, sp, np.where(f < 0, sn, 0.0))
-        return np.clip(s, -1.0, 1.0)
+        # one compiled call (the allocation's vector, every control tick), any shape
+        out = _polynomial_setpoints(f.ravel(), self._cp, self._cn, float(self.f_max_neg), float(self.f_max_pos))
+        return out.reshape(f.shape)
 
     def setpoint_to_force(self, s: np.ndarray | float) -> np.ndarray:
         # np.minimum/maximum: np.clip's values (NaN too) without its wrapper (on the plant's 100 Hz path)
@@ -58,8 +54,9 @@ class ThrusterMap:
 
 @njit(cache=True, nogil=True)
 def _polynomial_setpoints(f, cp, cn, f_max_neg, f_max_pos):
-    """force_to_setpoint of a vector: the same clip, Horner steps (np.polyval's order) and sign
-    rule, so the same bits."""
+    """force_to_setpoint of a vector: clipped to [-f_max_neg, f_max_pos], Horner steps in
+    np.polyval's order on |f| with the sign's polynomial, negated for f < 0, clipped to [-1, 1];
+    0 and NaN give 0."""
     out = np.empty(f.size)
     for i in range(f.size):
         x = f[i]

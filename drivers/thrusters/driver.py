@@ -346,10 +346,10 @@ class ThrusterDriver(DriverLifecycle):
         self._kick.clear()  # this first command carries the latest setpoints already
         await self._send_command(tr, self.commanded())
         while True:
-            # the keep-alive is due ``period`` after the last command of either path (a tick
-            # that sent synchronously meanwhile moves it); ``now < due`` and ``due - now > 0``
-            # agree exactly in floating point, so this never spins
-            due = (self._last_sent if self._last_sent is not None else self.clock.now()) + period
+            # the keep-alive is due ``period`` after the last command of either path (set by the
+            # session's first command above; a tick that sent synchronously meanwhile moves it);
+            # ``now < due`` and ``due - now > 0`` agree exactly in floating point: no spinning
+            due = self._last_sent + period
             now = self.clock.now()
             if now < due and not self._kick.is_set():
                 try:

@@ -222,6 +222,7 @@ class Navigator:
     def __init__(self, cfg: NavConfig | None = None, dvl_mount: SensorMount | None = None,
                  depth_mount: SensorMount | None = None, ahrs_mount: SensorMount | None = None):
         self.cfg = cfg or NavConfig()
+        self._accel_noise = np.asarray(self.cfg.accel_noise, dtype=float)
         # compile (or load from numba's cache) the kernels now, not in the first control tick
         predict(np.zeros(6), np.eye(6), np.eye(3), 0.01, np.ones(3))
         rotate_by_rate(np.eye(3), np.zeros(3), 0.01)
@@ -469,7 +470,7 @@ class Navigator:
 
     def _predicted(self, x: np.ndarray, P: np.ndarray, t0: float, t1: float) -> tuple[np.ndarray, np.ndarray]:
         R = self._attitude_at(0.5 * (t0 + t1))
-        return predict(x, P, R, t1 - t0, np.asarray(self.cfg.accel_noise, dtype=float))
+        return predict(x, P, R, t1 - t0, self._accel_noise)
 
     @property
     def rejection_streak(self) -> dict[str, int]:
