@@ -46,15 +46,20 @@ class ControlLoop:
     STARTUP_GRACE = 10.0  # s
     # Phase alignment with the DVL (real time, ``runtime.align_to_dvl``): the tick should come
     # ALIGN_LAG after an ensemble is ingested (more than the ensembles' arrival jitter, so that one
-    # arriving late still makes that tick), within ALIGN_BAND. The first ensemble sets the phase
-    # at once (acquisition, before the rules arm); afterwards the ticker's phase moves by at most
-    # ALIGN_SLEW per ensemble, so no period changes by more than that (tracking). 2 ms: on the
-    # HIL bench 1.5 ms let about one ensemble in a hundred arrive after its tick (DVL ->
-    # RawCommand p99 5.5-10.3 ms, a whole period added), 2 ms none in three runs (p99 4.0-4.6 ms,
-    # p50 3.4-3.7).
+    # arriving late still makes that tick), within ALIGN_BAND. Acquisition: an ensemble outside
+    # the band sets the phase at once, until ALIGN_LOCK ensembles in a row fall inside it (the
+    # first ensembles after a start are ingested late by a cold process: locking on the first
+    # alone left the phase 3 ms off, slewing back for 2 s). Locked (tracking): the phase moves by
+    # at most ALIGN_SLEW per ensemble, so no period changes by more than that and one late
+    # arrival moves nothing much; ALIGN_UNLOCK ensembles in a row outside the band (the DVL
+    # restarted with another phase) re-open acquisition. 2 ms: on the HIL bench 1.5 ms let about
+    # one ensemble in a hundred arrive after its tick (DVL -> RawCommand p99 5.5-10.3 ms, a whole
+    # period added), 2 ms none in three runs (p99 4.0-4.6 ms, p50 3.4-3.7).
     ALIGN_LAG = 0.002
     ALIGN_BAND = 0.0005
     ALIGN_SLEW = 0.0003
+    ALIGN_LOCK = 3
+    ALIGN_UNLOCK = 5
 
     def __init__(self, daemon, controller, controller_name: str):
         self.d = daemon
@@ -72,19 +77,28 @@ class ControlLoop:
         self.on_tick: list[Callable] = []
         self.ticker = None          # the daemon's control ticker, once running
         self.phase_shifts = 0
-        self._phase_acquired = False
+        self.phase_locked = False
+        self._run = 0   # acquiring: ensembles in a row inside the band; locked: outside it
 
     def align(self, t_ingest: float) -> None:
-        """A DVL ensemble was ingested at ``t_ingest``: nudge the tick phase towards ALIGN_LAG."""
+        """A DVL ensemble was ingested at ``t_ingest``: move the tick phase towards ALIGN_LAG."""
         tk = self.ticker
         if tk is None:
             return
         err = (tk.next_deadline - t_ingest) % tk.period - self.ALIGN_LAG
-        if abs(err) > self.ALIGN_BAND:
-            slew = self.ALIGN_SLEW if self._phase_acquired else tk.period
+        inside = abs(err) <= self.ALIGN_BAND
+        if not inside:
+            slew = self.ALIGN_SLEW if self.phase_locked else tk.period
             tk.shift(-max(-slew, min(slew, err)))
             self.phase_shifts += 1
-        self._phase_acquired = True
+        if not self.phase_locked:
+            self._run = self._run + 1 if inside else 0
+            if self._run >= self.ALIGN_LOCK:
+                self.phase_locked, self._run = True, 0
+        else:
+            self._run = 0 if inside else self._run + 1
+            if self._run >= self.ALIGN_UNLOCK:
+                self.phase_locked, self._run = False, 0
 
     @property
     def thrusters(self):
