@@ -54,6 +54,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from bench._table import emit  # noqa: E402
 from common.clock import Clock, run  # noqa: E402
+from common.realtime import RealtimeConfig  # noqa: E402
 from messages.sensors import DvlSample  # noqa: E402
 from drivers.thrusters.dronecan_codec import RawCommand, parse_can_id  # noqa: E402
 from drivers.transport.can import CanTransport  # noqa: E402
@@ -77,14 +78,15 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
-def case_config(cfg: DaemonConfig, rate: float, port: int, command_rate: float | None) -> DaemonConfig:
+def case_config(cfg: DaemonConfig, rate: float, port: int, command_rate: float | None,
+                realtime: RealtimeConfig = RealtimeConfig()) -> DaemonConfig:
     rt = cfg.runtime
     devices = rt.devices
     if command_rate is not None:
         thr = devices.thrusters
         devices = dataclasses.replace(devices, thrusters=dataclasses.replace(
             thr, driver={**thr.driver, "command_rate": command_rate}))
-    rt = dataclasses.replace(rt, runtime=dataclasses.replace(rt.runtime, control_rate=rate),
+    rt = dataclasses.replace(rt, runtime=dataclasses.replace(rt.runtime, control_rate=rate, realtime=realtime),
                              zenoh=dataclasses.replace(rt.zenoh, listen=(f"tcp/127.0.0.1:{port}",)),
                              devices=devices)
     return dataclasses.replace(cfg, runtime=rt)
@@ -241,10 +243,11 @@ class Stamps:
 
 
 async def one_case(clock: Clock, cfg: DaemonConfig, rate: float, warmup: float, seconds: float,
-                   command_rate: float | None, bridge: "BridgeProcess | None" = None) -> dict:
+                   command_rate: float | None, bridge: "BridgeProcess | None" = None,
+                   realtime: RealtimeConfig = RealtimeConfig()) -> dict:
     """One daemon run: emulated (``bridge`` None), or in hardware mode against ``bridge``."""
     port = free_port()
-    c = case_config(cfg, rate, port, command_rate)
+    c = case_config(cfg, rate, port, command_rate, realtime)
     pr = Probe(warmup, seconds)
     raw_node = c.runtime.devices.thrusters.driver.get("node_id", 10)
     with tempfile.TemporaryDirectory(prefix="bench-runtime-") as tmp:
@@ -269,19 +272,36 @@ async def one_case(clock: Clock, cfg: DaemonConfig, rate: float, warmup: float, 
     published = sum(d.bus.published.values()) if d.bus is not None else 0
     return {"rate": rate, "command_rate": command_rate or c.runtime.devices.thrusters.driver.get("command_rate", 20.0),
             "probe": pr, "rec_bytes": rec_bytes, "published": published, "streaming": pr.streaming,
-            "summary": summary, "mode": "emulated" if bridge is None else "hil"}
+            "summary": summary, "mode": "emulated" if bridge is None else "hil",
+            "sched": sched_label(summary.get("realtime"), bridge.scheduling() if bridge is not None else None)}
+
+
+def sched_label(daemon: dict | None, bridge: dict | None) -> str:
+    """What the daemon's (and in hil the bridge's: "daemon / bridge") event loop thread ran
+    under: "fifo 50", "other", "other (fifo 50 refused)"; "+ qos 0us" when the daemon held a
+    CPU latency request (system-wide: the bridge's CPUs too)."""
+    def one(s: dict | None) -> str:
+        if s is None:
+            return "?"
+        if s["policy"] == "fifo":
+            return f"fifo {s['priority']}"
+        return f"other (fifo {s['requested']} refused)" if s.get("refused") else "other"
+    lat = (daemon or {}).get("cpu_latency")
+    qos = "" if not lat else (f" + qos {lat['requested_us']}us" if lat["granted"] else " + qos refused")
+    return (one(daemon) if bridge is None else f"{one(daemon)} / {one(bridge)}") + qos
 
 
 class BridgeProcess:
     """``auv hil`` in another process for one case, and its ``sim/timing`` over zenoh."""
 
-    def __init__(self, tmp: Path):
-        self.tmp = tmp
+    def __init__(self, tmp: Path, rt_priority: int = 0):
+        self.tmp, self.rt_priority = tmp, rt_priority
         self.endpoint = f"tcp/127.0.0.1:{free_port()}"
         self.config = tmp / "daemon.toml"
         args = [sys.executable, "-m", "cli", "hil", "--no-record", "--link-dir", str(tmp / "links"),
                 "--listen", self.endpoint, "--daemon-listen", f"tcp/127.0.0.1:{free_port()}",
-                "--serve", f"thrusters=socketcand:127.0.0.1:{free_port()}", "--write-config", str(self.config)]
+                "--serve", f"thrusters=socketcand:127.0.0.1:{free_port()}", "--write-config", str(self.config),
+                "--rt-priority", str(rt_priority)]
         self.err = open(tmp / "bridge.err", "w")
         self.p = subprocess.Popen(args, cwd=ROOT, stdout=subprocess.PIPE, stderr=self.err, text=True,
                                   env={**os.environ, "PYTHONPATH": str(ROOT)})
@@ -319,6 +339,14 @@ class BridgeProcess:
                                                 if late is not None and pr.in_window(t))
         pr.dvl_writes = sorted(writes)
 
+    def scheduling(self) -> dict:
+        """The bridge's event loop thread (its main thread: tid = pid) as the kernel has it."""
+        policy = os.sched_getscheduler(self.p.pid) & ~getattr(os, "SCHED_RESET_ON_FORK", 0)
+        fifo = policy == os.SCHED_FIFO
+        return {"requested": self.rt_priority, "policy": "fifo" if fifo else "other",
+                "priority": os.sched_getparam(self.p.pid).sched_priority if fifo else 0,
+                "refused": None if fifo or not self.rt_priority else "see the bridge's log"}
+
     def close(self) -> None:
         self.sess.close()
         self.p.terminate()
@@ -330,12 +358,14 @@ class BridgeProcess:
         self.err.close()
 
 
-def run_hil_case(rate: float, command_rate: float | None, warmup: float, seconds: float) -> dict:
+def run_hil_case(rate: float, command_rate: float | None, warmup: float, seconds: float,
+                 realtime: RealtimeConfig = RealtimeConfig(), bridge_rt_priority: int = 0) -> dict:
     with tempfile.TemporaryDirectory(prefix="bench-hil-") as tmp:
-        bridge = BridgeProcess(Path(tmp))
+        bridge = BridgeProcess(Path(tmp), bridge_rt_priority)
         try:
             cfg = load_config(bridge.config)
-            return run(lambda clock: one_case(clock, cfg, rate, warmup, seconds, command_rate, bridge),
+            return run(lambda clock: one_case(clock, cfg, rate, warmup, seconds, command_rate, bridge,
+                                              realtime),
                        lockstep=False)
         finally:
             bridge.close()
@@ -379,7 +409,8 @@ def analyse(res: dict, seconds: float) -> dict:
     start_jit = np.abs(np.diff(ts) - period) * 1e6 if ts.size > 1 else np.array([])
     rw = np.array([t for t in pr.raw if pr.in_window(t)])
     raw_jit = np.abs(np.diff(rw) - period) * 1e6 if rw.size > 1 else np.array([])
-    out = {"mode": res["mode"], "rate": res["rate"], "command_rate": res["command_rate"], "ticks": int(te.size),
+    out = {"mode": res["mode"], "rate": res["rate"], "command_rate": res["command_rate"], "sched": res["sched"],
+           "ticks": int(te.size),
            "load_1m": pr.load_1m,
            "start_jitter_p99_us": pct(start_jit, 99), "raw_jitter_p50_us": pct(raw_jit, 50),
            "raw_jitter_p99_us": pct(raw_jit, 99),
@@ -428,7 +459,7 @@ def median_of(runs: list[dict]) -> dict:
 
 def tables(results: list[dict]) -> dict[str, list[dict]]:
     base = lambda r: {"mode": r["mode"], "control_hz": r["rate"], "raw_cmd_hz": r["command_rate"],  # noqa: E731
-                      "runs": r.get("runs", 1), "load_1m": r["load_1m"]}
+                      "runs": r.get("runs", 1), "sched": r["sched"], "load_1m": r["load_1m"]}
     jitter = [{**base(r), "ticks": r["ticks"], "raw_p50_us": r["raw_jitter_p50_us"], "raw_p99_us": r["raw_jitter_p99_us"],
                "start_p99_us": r["start_jitter_p99_us"], "p50_us": r["jitter_p50_us"], "p99_us": r["jitter_p99_us"],
                "max_us": r["jitter_max_us"], "overruns": r["overruns"], "late_p50_us": r["late_p50_us"],
@@ -600,14 +631,28 @@ def main() -> None:
     ap.add_argument("--repeat", type=int, default=0, help="--lockstep: processes per case, the best reported "
                                                            "(default 3, --quick 1); real time: runs per case, "
                                                            "each figure the median over them (default 1)")
+    ap.add_argument("--rt-priority", type=int, default=0, metavar="INT",
+                    help="real time: SCHED_FIFO priority of the daemon's event loop thread "
+                         "(runtime.realtime.priority; 0 = normal scheduling)")
+    ap.add_argument("--cpu-latency-us", type=float, default=-1.0, metavar="US",
+                    help="real time: the daemon's PM QoS CPU latency request (runtime.realtime.cpu_latency; "
+                         "-1 = none, 0 = idle CPUs poll)")
+    ap.add_argument("--bridge-rt-priority", type=int, default=0, metavar="INT",
+                    help="hil: the same for auv hil (--rt-priority); on one small machine keep it 0 "
+                         "(docs/hil.md, Timing)")
     args = ap.parse_args()
     if args.lockstep:
         if not 0 <= args.repeat <= 20:
             ap.error("--repeat must be in [1, 20] (0: the default)")
         lockstep_main(args)
         return
-    if not (0 < args.seconds <= 3600 and 0 <= args.warmup <= 600 and 0 <= args.repeat <= 20):
-        ap.error("--seconds must be in (0, 3600], --warmup in [0, 600] and --repeat in [1, 20] (0: 1)")
+    if not (0 < args.seconds <= 3600 and 0 <= args.warmup <= 600 and 0 <= args.repeat <= 20
+            and 0 <= args.rt_priority <= 99 and 0 <= args.bridge_rt_priority <= 99
+            and (args.cpu_latency_us == -1 or 0 <= args.cpu_latency_us <= 2e9)):
+        ap.error("--seconds must be in (0, 3600], --warmup in [0, 600], --repeat in [1, 20] (0: 1), "
+                 "--rt-priority and --bridge-rt-priority in [0, 99], --cpu-latency-us -1 or in [0, 2e9]")
+    realtime = RealtimeConfig(priority=args.rt_priority,
+                              cpu_latency=-1.0 if args.cpu_latency_us == -1 else args.cpu_latency_us * 1e-6)
     repeat = max(1, args.repeat)
 
     cfg = load_config(CONFIG)
@@ -618,11 +663,14 @@ def main() -> None:
     if args.mode in ("all", "emulated"):
         for rate, cmd in emulated:
             results.append(median_of([analyse(run(lambda clock, r=rate, c=cmd: one_case(
-                clock, cfg, r, args.warmup, args.seconds, c), lockstep=False), args.seconds)
+                clock, cfg, r, args.warmup, args.seconds, c, realtime=realtime), lockstep=False),
+                args.seconds)
                 for _ in range(repeat)]))
     if args.mode in ("all", "hil"):
         for rate, cmd in hil:
-            results.append(median_of([analyse(run_hil_case(rate, cmd, args.warmup, args.seconds), args.seconds)
+            results.append(median_of([analyse(run_hil_case(rate, cmd, args.warmup, args.seconds,
+                                                           realtime, args.bridge_rt_priority),
+                                              args.seconds)
                                       for _ in range(repeat)]))
     t = tables(results)
     if args.json:

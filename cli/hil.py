@@ -12,14 +12,15 @@ from typing import Optional
 import typer
 
 from common.clock import run_realtime
-from cli.options import config_option, default_log_level, emit_json, endpoint_option, fail, num_option, seed_option
+from cli.options import (config_option, default_log_level, emit_json, endpoint_option, fail, num_option,
+                         rt_priority_option, seed_option)
 from common.tomlconf import ConfigError
 
 MAX_DURATION_S = 1e7
 
 
 def _overrides(serve: list[str], listen: Optional[str], daemon_listen: Optional[str], seed: Optional[int],
-               truth_rate: Optional[float]) -> dict:
+               truth_rate: Optional[float], rt_priority: Optional[int] = None) -> dict:
     """The command line as bridge-config values (validated by the same loader as the file)."""
     out: dict = {}
     for item in serve:
@@ -35,6 +36,8 @@ def _overrides(serve: list[str], listen: Optional[str], daemon_listen: Optional[
         out.setdefault("bridge", {})["seed"] = seed
     if truth_rate is not None:
         out.setdefault("bridge", {})["truth_rate"] = truth_rate
+    if rt_priority is not None:
+        out.setdefault("bridge", {}).setdefault("realtime", {})["priority"] = rt_priority
     return out
 
 
@@ -114,6 +117,8 @@ def hil_command(
     seed: Optional[int] = seed_option("plant and sensor-noise seed (default: the bridge config's)"),
     truth_rate: Optional[float] = num_option(None, "--truth-rate", lo=1, hi=1000, unit="Hz",
                                              help="sim/truth rate (default: the bridge config's)"),
+    rt_priority: Optional[int] = rt_priority_option("SCHED_FIFO priority of the bridge's event loop thread, "
+                                                    "0 = normal (default: the bridge config's bridge.realtime.priority)"),
 ) -> None:
     """The HIL bridge: the simulated vehicle, in real time, behind the ports a vehicle computer
     opens. Prints one JSON line with every device's port first and a JSON summary last;
@@ -125,7 +130,8 @@ def hil_command(
     default_log_level("info")
     try:
         loaded = load_bridge_config(config or DEFAULT_PATH, vehicle=vehicle,
-                                    overrides=_overrides(serve or [], listen, daemon_listen, seed, truth_rate))
+                                    overrides=_overrides(serve or [], listen, daemon_listen, seed, truth_rate,
+                                                        rt_priority))
         record = _record_path(out, no_record, loaded.config.bridge.record_directory, force)
         if write_config is not None:
             check_target(write_config, force, _inputs(loaded))

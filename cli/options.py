@@ -125,6 +125,11 @@ def seed_option(help: str = "random seed", default: Optional[int] = None) -> Any
     return num_option(default, "--seed", lo=0, hi=SEED_MAX, integer=True, help=help)
 
 
+def rt_priority_option(help: str) -> Any:
+    """``--rt-priority``: SCHED_FIFO for the event loop's thread (common.realtime)."""
+    return num_option(None, "--rt-priority", lo=0, hi=99, integer=True, help=help)
+
+
 def timeout_option(help: str = "seconds to wait for the acknowledgement") -> Any:
     return num_option(3.0, "--timeout", lo=0, hi=600, lo_open=True, unit="s", help=help)
 

@@ -8,7 +8,7 @@ from typing import Literal, Optional
 import typer
 
 from cli.options import (cfg_path, config_option, default_log_level, dof_list, emit_json, endpoint_option, fail,
-                         num_option, out_option, tank_option, vehicle_id_option)
+                         num_option, out_option, rt_priority_option, tank_option, vehicle_id_option)
 from cli.zenohopts import Mode, mode_option
 from common.tomlconf import ConfigError
 
@@ -46,6 +46,8 @@ def run_daemon(
                                              "auv identify (the run ends with it)"),
     excite: str = typer.Option("surge,sway,heave,yaw", "--excite", metavar="DOF,...",
                                help="with --mission excitation: the DoFs"),
+    rt_priority: Optional[int] = rt_priority_option("real time: SCHED_FIFO priority of the control loop's "
+                                                    "thread, 0 = normal (default: runtime.realtime.priority)"),
 ) -> None:
     """The onboard daemon. SIGINT/SIGTERM zero the thrusters, then close the recording."""
     import time as _time
@@ -55,6 +57,8 @@ def run_daemon(
     default_log_level("info")
     if lockstep and not emulated:
         raise typer.BadParameter("--lockstep needs --emulated")
+    if lockstep and rt_priority:
+        raise typer.BadParameter("--rt-priority is for real time: drop --lockstep")
     try:
         cfg = _with_tank(load_config(cfg_path(config)), tank)
     except ConfigError as err:
@@ -67,7 +71,7 @@ def run_daemon(
         if role != "all":
             raise typer.BadParameter("--mission wall-survey runs in one process: --role all")
         cfg, survey = _with_survey(cfg)
-    cfg = _with_overrides(cfg, listen, connect, vehicle_id, mode, role)
+    cfg = _with_overrides(cfg, listen, connect, vehicle_id, mode, role, rt_priority)
     rt = cfg.runtime
     record = None
     if not no_record and rt.recording.enabled:
@@ -90,6 +94,8 @@ def run_daemon(
     out = {"record": str(record) if record else None, **{k: summary[k] for k in
                                                          ("ticks", "overruns", "driver_crashes")},
            "safety": summary["safety"]["level"], "recording": summary.get("recording")}
+    if "realtime" in summary:   # real time: what the control loop's thread was granted
+        out["realtime"] = summary["realtime"]
     if survey is not None:
         out["survey"] = survey.progress()
     emit_json(out)
@@ -136,8 +142,9 @@ def _with_tank(cfg, tank: Optional[Path]):
 
 
 def _with_overrides(cfg, listen: Optional[list[str]], connect: Optional[list[str]], vehicle_id: Optional[str],
-                    mode: Optional[str] = None, role: str = "all"):
-    """The config with the command line's zenoh mode, endpoints and vehicle id. A daemon that
+                    mode: Optional[str] = None, role: str = "all", rt_priority: Optional[int] = None):
+    """The config with the command line's zenoh mode, endpoints, vehicle id and real-time
+    priority. A daemon that
     connects (to a router) keeps listening; only ``--role perception``, a second process beside
     the control daemon, drops the config's listen endpoint (it would be the daemon's own)."""
     import dataclasses
@@ -155,7 +162,10 @@ def _with_overrides(cfg, listen: Optional[list[str]], connect: Optional[list[str
     veh = cfg.vehicle
     if vehicle_id:
         veh = dataclasses.replace(veh, vehicle=dataclasses.replace(veh.vehicle, id=vehicle_id))
-    return dataclasses.replace(cfg, runtime=dataclasses.replace(cfg.runtime, zenoh=z), vehicle=veh)
+    sec = cfg.runtime.runtime
+    if rt_priority is not None:
+        sec = dataclasses.replace(sec, realtime=dataclasses.replace(sec.realtime, priority=rt_priority))
+    return dataclasses.replace(cfg, runtime=dataclasses.replace(cfg.runtime, zenoh=z, runtime=sec), vehicle=veh)
 
 
 def _check_ports(cfg) -> None:

@@ -25,11 +25,13 @@ duration is over or :meth:`stop` is called (SIGINT / SIGTERM in ``auv hil``).
 from __future__ import annotations
 
 import asyncio
+import logging
 from pathlib import Path
 from typing import Any
 
-from common.clock import epoch_ns, settle_heap
+from common.clock import epoch_ns
 from common.mcaplog import BackgroundRecorder, McapRecorder
+from common.realtime import RealtimeState, enter_realtime
 from drivers.registry import DRIVERS
 from hil.config import Loaded
 from hil.links import LinkDir
@@ -41,6 +43,9 @@ from onboard.link.bus import Bus
 from onboard.link.publisher import Publisher
 from onboard.link.replay import ReplayGuard
 from world.world import World
+
+log = logging.getLogger(__name__)
+
 
 class Bridge:
     def __init__(self, loaded: Loaded, *, record: str | Path | None = None, link_dir: str | Path | None = None):
@@ -63,6 +68,7 @@ class Bridge:
         self.bus: Bus | None = None
         self.ports: dict[str, str] = {}   # device -> what the world serves (pty path, socket://, ...)
         self.faults_accepted = 0
+        self.realtime: RealtimeState | None = None
         self.started_at: float | None = None
         self._tasks: list[asyncio.Task] = []
         self._stop = asyncio.Event()
@@ -108,7 +114,7 @@ class Bridge:
 
     async def run(self, duration: float | None = None) -> dict[str, Any]:
         """Serve until :meth:`stop` or ``duration`` (None: no limit); then shut down."""
-        settle_heap()
+        self.realtime = enter_realtime(self.loaded.config.bridge.realtime, log)
         try:
             async with asyncio.timeout(duration):
                 await self._stop.wait()
@@ -130,6 +136,8 @@ class Bridge:
             self.publisher.recorder.close()
         if self.links is not None:
             self.links.release()
+        if self.realtime is not None:
+            self.realtime.close()
 
     def _spawn(self, coro, name: str) -> None:
         self._tasks.append(asyncio.create_task(coro, name=name))
@@ -165,4 +173,5 @@ class Bridge:
                 "faults_accepted": self.faults_accepted,
                 "commands_rejected": self.bus.rejects() if self.bus is not None else {},
                 "publish_errors": self.publisher.publish_errors, "timing": self.timing.summary(),
-                "emulators": self.world.counters(), "recording": rec.stats() if rec is not None else None}
+                "emulators": self.world.counters(), "recording": rec.stats() if rec is not None else None,
+                "realtime": self.realtime.to_json() if self.realtime is not None else None}

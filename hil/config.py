@@ -13,6 +13,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
+from common.realtime import RealtimeConfig
 from common.tomlconf import ConfigError, from_dict, q, read_toml
 from drivers.registry import DEVICE_NAMES, DRIVERS
 from messages.faults import FaultsConfig
@@ -78,6 +79,8 @@ class BridgeSection:
     link_dir: str = q("runs/hil", doc="stable symlinks DIR/<device> -> the pty of each pty-served device "
                                       "(relative to the working directory; \"\" = none)")
     record_directory: str = q("runs", doc="default MCAP directory (hil-<time>.mcap)")
+    realtime: RealtimeConfig = q(RealtimeConfig(), doc="the bridge's event loop thread's scheduling and a CPU "
+                                                     "wake-up latency request (common.realtime)")
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -11,6 +11,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
+from common.realtime import RealtimeConfig
 from common.tomlconf import ConfigError, from_dict, load, q, read_toml
 from onboard.link.bus import ZenohConfig
 from onboard.gnc.navigation import NavConfig
@@ -55,9 +56,12 @@ class RuntimeSection:
     health_rate: float = q(1.0, unit="Hz", min=0.1, max=50.0)
     truth_rate: float = q(20.0, unit="Hz", min=0.0, max=1000.0, doc="emulated: sim/truth publish rate (0 = off)")
     seed: int = q(0, min=0, max=2**63 - 1)
-    align_to_dvl: bool = q(True, doc="real time: shift the control tick's phase so that a tick comes about 1 ms "
+    align_to_dvl: bool = q(True, doc="real time: shift the control tick's phase so that a tick comes about 2 ms "
                                      "after each DVL ensemble (its new velocity is used at once); lockstep runs "
                                      "keep a fixed phase")
+    realtime: RealtimeConfig = q(RealtimeConfig(), doc="real time: the control loop thread's scheduling and a "
+                                                     "CPU wake-up latency request (common.realtime; docs/hil.md, "
+                                                     "Timing)")
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -28,8 +28,9 @@ from pathlib import Path
 from typing import Any, Callable, Mapping
 
 from common import sdnotify
-from common.clock import LOCKSTEP_EPOCH_NS, Clock, epoch_ns, settle_heap
+from common.clock import LOCKSTEP_EPOCH_NS, Clock, epoch_ns
 from common.mcaplog import BackgroundRecorder, McapRecorder
+from common.realtime import RealtimeState, enter_realtime
 from messages.base import payload
 from messages.health import CommandHealth, RecordingHealth
 from messages.raw import RawChunk
@@ -86,6 +87,7 @@ class Daemon:
         self.components: list[Any] = []  # objects with start(daemon); started before control
         self.ready = asyncio.Event()      # set once drivers and the control loop are running
         self.tick_errors = 0
+        self.realtime: RealtimeState | None = None   # real time: what the loop thread was granted
         self._tasks: list[asyncio.Task] = []
         self._stop = asyncio.Event()
 
@@ -260,7 +262,7 @@ class Daemon:
         self.ready.set()
         watchdog = self._notify_ready()
         if not self.clock.lockstep:
-            settle_heap()
+            self.realtime = enter_realtime(self.cfg.runtime.runtime.realtime, log)
         if install_signals:
             loop = asyncio.get_running_loop()
             for sig in (signal.SIGINT, signal.SIGTERM):
@@ -306,6 +308,8 @@ class Daemon:
             await self.bus.close()
         if self.publisher.recorder is not None:
             self.publisher.recorder.close()
+        if self.realtime is not None:
+            self.realtime.close()
 
     def summary(self) -> dict:
         nav = self.control.last_nav
@@ -318,6 +322,8 @@ class Daemon:
             out["recording"] = self.publisher.recorder.stats()
         if nav is not None:
             out["nav"] = nav.to_json()
+        if self.realtime is not None:
+            out["realtime"] = self.realtime.to_json()
         return out
 
 

@@ -33,7 +33,7 @@ VOCABULARY: dict[str, str | None] = {
     "--window": None, "--interval": None, "--speed": None, "--wait-subscriber": None, "--tcp": None,
     "--yaw-rate": None, "--surge": None, "--amplitude": None, "--amplitude-deg": None, "--hold": None, "--nav-filter-hz": None,
     "--ttl": None, "--prob": None, "--magnitude": None, "--index": None, "--overshoot-pp": None,
-    "--settling-rel": None, "--truth-rate": None, "--max-surge": None, "--max-sway": None, "--max-heave": None,
+    "--settling-rel": None, "--truth-rate": None, "--rt-priority": None, "--max-surge": None, "--max-sway": None, "--max-heave": None,
     "--max-yaw": None, "--runs": None, "--jobs": None, "--param-error": None, "--added-mass": None,
     "--damping": None, "--buoyancy": None, "--current": None, "--noise": None, "--start-position": None,
     "--start-yaw-deg": None, "--seeds": "SEED,...", "--scheduler": "URL", "--figures": None, "--progress": None,

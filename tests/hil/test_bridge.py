@@ -14,6 +14,7 @@ import time
 
 import pytest
 
+from tests.common.test_realtime import thread_policies
 from tests.hil.pair import ROOT, VEHICLE, Pair, Proc
 
 pytestmark = pytest.mark.timeout(200)
@@ -31,7 +32,7 @@ def test_bridge_serves_records_takes_faults_and_stops_cleanly(tmp_path):
     pair = Pair(tmp_path)
     rec = tmp_path / "bridge.mcap"
     try:
-        bridge, info = pair.spawn_bridge(pair.bridge_args(True, record=rec))
+        bridge, info = pair.spawn_bridge(pair.bridge_args(True, "--rt-priority", "3", record=rec))
         assert set(info["ports"]) == {"micron", "dvl", "ahrs", "depth", "thrusters"}
         for dev in ("micron", "dvl", "ahrs", "depth"):
             link = pair.links / dev
@@ -62,6 +63,8 @@ def test_bridge_serves_records_takes_faults_and_stops_cleanly(tmp_path):
         top.wait("sim/timing", lambda m: m["devices"]["ahrs"]["written"], 5, "sim/timing", (bridge,))
         esc = top.wait("sim/esc", lambda m: True, 5, "sim/esc", (bridge,))
         assert len(esc["escs"]) == 5 and all(e["rpm"] == 0 and not e["armed"] for e in esc["escs"])
+        # --rt-priority: the event loop's thread (the main thread, tid = pid) alone under FIFO
+        policies = thread_policies(bridge.p.pid)
         truth = top.get("sim/truth")[-1]
         # held at the start pose until the first RawCommand (no vehicle computer yet)
         assert truth["eta"]["north"] == 4.0 and truth["eta"]["down"] == 1.0, truth
@@ -73,6 +76,14 @@ def test_bridge_serves_records_takes_faults_and_stops_cleanly(tmp_path):
     finally:
         pair.close()
     assert summary["stopped_by"] == "SIGINT" and summary["faults_accepted"] == 2, summary
+    sched = summary["realtime"]
+    if sched["policy"] == "fifo":
+        assert sched == {"requested": 3, "policy": "fifo", "priority": 3, "refused": None, "cpu_latency": None}
+        assert policies.pop(bridge.p.pid) == (3, os.SCHED_FIFO)
+        assert policies and all(p == (0, os.SCHED_OTHER) for p in policies.values()), policies
+    else:   # not permitted here: reported, and the bridge ran at normal scheduling
+        assert "EPERM" in sched["refused"] and "real-time priority 3 refused" in bridge.stderr(), sched
+        assert policies[bridge.p.pid] == (0, os.SCHED_OTHER)
     assert summary["commands_rejected"]["cmd/fault"], summary
     assert not any((pair.links / d).is_symlink() for d in ("micron", "dvl", "ahrs", "depth"))
     from common.mcaplog import read_messages

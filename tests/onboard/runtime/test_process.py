@@ -3,6 +3,7 @@ most about a second of the recording; a crashing driver does not take the daemon
 
 from __future__ import annotations
 
+import json
 import os
 import signal
 import subprocess
@@ -32,10 +33,13 @@ def start(out, *extra):
 
 def test_sigterm_zeroes_thrusters_and_closes_the_log(tmp_path):
     out = tmp_path / "term.mcap"
-    p = start(out)
+    p = start(out, "--rt-priority", "2")
     time.sleep(3.0)
     p.send_signal(signal.SIGTERM)
     assert p.wait(30) == 0
+    sched = json.loads(p.stdout.read().decode().splitlines()[-1])["realtime"]
+    assert sched["requested"] == 2 and (sched["policy"], sched["priority"]) in (("fifo", 2), ("other", 0)), sched
+    assert (sched["refused"] is None) == (sched["policy"] == "fifo"), sched
     with open(out, "rb") as f:
         reader = make_reader(f)
         summary = reader.get_summary()  # a finished, indexed file
