@@ -510,6 +510,9 @@ NOTES = [
     "bridge_timing: per measurement frame of the bridge's AHRS, DVL and Micron, its last byte written -"
     " the deadline its emulator slept until (sim/timing), in the window.",
     "load_1m: the 1-minute load average at the end of the case's window (2 cores shared).",
+    "sched: what the event loop thread ran under (hil: daemon / bridge): fifo N (--rt-priority,"
+    " --bridge-rt-priority), other; + qos Nus: the daemon held a PM QoS CPU latency request"
+    " (--cpu-latency-us; system-wide, so the bridge's CPUs too). docs/hil.md, Real-time settings.",
     "runs > 1 (--repeat): every figure of the row is the median over that many runs of the case.",
 ]
 

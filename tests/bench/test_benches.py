@@ -24,7 +24,8 @@ BENCHES = {
     "lines": ["--scans", "5"],
     "sim_speed": ["--seconds", "5", "--batch", "3"],
     "soak": ["--hours", "0.012", "--cycle", "40"],
-    "runtime": ["--quick", "--seconds", "2", "--warmup", "2"],
+    # the real-time settings' path too (granted as root, else refused with a warning)
+    "runtime": ["--quick", "--seconds", "2", "--warmup", "2", "--rt-priority", "1", "--cpu-latency-us", "0"],
     "runtime --lockstep": ["--lockstep", "--quick"],
 }
 
@@ -64,6 +65,9 @@ def test_bench_runs_briefly_and_reports_every_figure(name):
     if name == "runtime":   # both deployments, each with its figures
         assert {r["mode"] for r in doc["jitter"]} == {"emulated", "hil"}
         assert len(doc["bridge_timing"]) == 1 and doc["latency"][1]["dvl_samples"] > 0
+        # what each case ran under: granted, or refused by name
+        assert all(r["sched"].startswith(("fifo 1", "other (fifo 1 refused)")) and "qos" in r["sched"]
+                   for r in doc["jitter"]), [r["sched"] for r in doc["jitter"]]
     if name == "runtime --lockstep":   # the two scenarios and auv run, each with its figures
         assert [r["case"] for r in doc["lockstep"]] == ["wall-follow", "step", "run"]
         assert all(r["ticks"] > 100 and r["sim_s"] > 5 for r in doc["lockstep"])
