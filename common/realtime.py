@@ -18,8 +18,8 @@ vehicle computer deep C-states take tens to hundreds of microseconds to leave. I
 request is system-wide and lasts while the file is open.
 
 Measured on the HIL bench (docs/hil.md, Timing): the daemon at FIFO 50 and ``cpu_latency = 0``
-gave tick-start lateness p99 of 13-42 us instead of 140-300 us (FIFO alone) and about 1 ms
-(neither).
+gave tick-start lateness p99 of 11-71 us, against 90-300 us with FIFO alone and 0.5-1 ms with
+neither.
 
 Refusal is not an error: without ``CAP_SYS_NICE`` or an ``RLIMIT_RTPRIO`` of at least the
 priority (systemd: ``LimitRTPRIO=``), or without write access to ``/dev/cpu_dma_latency``, the
