@@ -649,11 +649,17 @@ def main() -> None:
             ap.error("--repeat must be in [1, 20] (0: the default)")
         lockstep_main(args)
         return
-    if not (0 < args.seconds <= 3600 and 0 <= args.warmup <= 600 and 0 <= args.repeat <= 20
-            and 0 <= args.rt_priority <= 99 and 0 <= args.bridge_rt_priority <= 99
-            and (args.cpu_latency_us == -1 or 0 <= args.cpu_latency_us <= 2e9)):
-        ap.error("--seconds must be in (0, 3600], --warmup in [0, 600], --repeat in [1, 20] (0: 1), "
-                 "--rt-priority and --bridge-rt-priority in [0, 99], --cpu-latency-us -1 or in [0, 2e9]")
+    # one line naming the first option out of range, its value and what is allowed (NaN fails each test)
+    for flag, value, ok, allowed in (
+            ("--seconds", args.seconds, 0 < args.seconds <= 3600, "(0, 3600]"),
+            ("--warmup", args.warmup, 0 <= args.warmup <= 600, "[0, 600]"),
+            ("--repeat", args.repeat, 0 <= args.repeat <= 20, "[1, 20] (0: 1)"),
+            ("--rt-priority", args.rt_priority, 0 <= args.rt_priority <= 99, "[0, 99]"),
+            ("--bridge-rt-priority", args.bridge_rt_priority, 0 <= args.bridge_rt_priority <= 99, "[0, 99]"),
+            ("--cpu-latency-us", args.cpu_latency_us, args.cpu_latency_us == -1 or 0 <= args.cpu_latency_us <= 2e9,
+             "-1 or [0, 2e9]")):
+        if not ok:
+            ap.error(f"{flag} = {value:g} is outside {allowed}")
     realtime = RealtimeConfig(priority=args.rt_priority,
                               cpu_latency=-1.0 if args.cpu_latency_us == -1 else args.cpu_latency_us * 1e-6)
     repeat = max(1, args.repeat)
